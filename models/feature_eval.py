@@ -34,15 +34,17 @@ def recall_at_1(db_g: np.ndarray, db_xy: np.ndarray, q_g: np.ndarray, q_xy: np.n
 
 def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_size: tuple[int, int],
                   poolings: tuple[str, ...]) -> dict:
-    """Mean per-room recall@1 of `net` for each global pooling, and the stage-II offset error
-    (camera px) of SSM-VPR spatial matching between each database view and its turned copy."""
+    """Mean per-room recall@1 of `net` for each global pooling (and, for the first pooling, of the
+    dark and very-dark queries), and the stage-II offset error (camera px) of SSM-VPR spatial
+    matching between each database view and its turned copy."""
     ext = FeatureExtractor(net, input_size, poolings[0], (CAMERA.width, CAMERA.height))
     recall: dict[str, list[float]] = {p: [] for p in poolings}
     hard: dict[str, list[float]] = {p: [] for p in poolings}
+    dark: dict[str, list[float]] = {k: [] for k in ("dark", "very_dark")}
     errors = []
     for r in rooms:
         c4, c5 = {}, {}
-        for key in ("db", "q", "rot", "hard"):
+        for key in ("db", "q", "rot", "hard", "dark", "very_dark"):
             m4, m5 = [], []
             for i in range(0, len(r[key]), 8):
                 with torch.inference_mode():
@@ -56,6 +58,10 @@ def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_
                 hg = global_descriptor(c5["hard"], p).numpy()
             recall[p].append(recall_at_1(dg, r["db_xy"], qg, r["q_xy"]))
             hard[p].append(recall_at_1(dg, r["db_xy"], hg, r["db_xy"]))
+        with torch.inference_mode():
+            dg = global_descriptor(c5["db"], poolings[0]).numpy()
+            for key in dark:
+                dark[key].append(recall_at_1(dg, r["db_xy"], global_descriptor(c5[key], poolings[0]).numpy(), r["dark_xy"]))
         _, H, W = c4["db"].shape[1:]
         for k, dyaw in enumerate(r["rot_dyaw"]):
             m = spatial_match(normalise_spatial(c4["rot"][k]), normalise_spatial(c4["db"][k]), H, W, VPRConfig())
@@ -64,6 +70,7 @@ def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_
     e = np.asarray(errors)
     return {"recall_at_1": {p: round(float(np.mean(v)), 4) for p, v in recall.items()},
             "recall_at_1_hard": {p: round(float(np.mean(v)), 4) for p, v in hard.items()},
+            **{f"recall_at_1_{k}": round(float(np.mean(v)), 4) for k, v in dark.items()},
             "stage2_offset_error_px": {"median": round(float(np.median(e)), 2), "p90": round(float(np.quantile(e, 0.9)), 2),
                                        "n": len(e)}}
 

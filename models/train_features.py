@@ -4,8 +4,9 @@ No pretrained weights can be downloaded here (FINDINGS.md), so the VGG16-style n
 SSM-Nav Sec. III-A is trained in-project, self-supervised by ground-truth place:
   - data: `scenes.rooms.random_room(seed)` rooms; views along each room's route with lateral and
     yaw jitter; per view a second render from the same spot turned by a known yaw, under other
-    lighting (intensities x0.3-1.5, some lights off, colour tint), then exposure / gamma / noise
-    augmentation on the tensors;
+    lighting (bright: intensities x0.3-1.5, some lights off, colour tint; dark: one light source
+    left; very dark: the robot's torch), through the navigation camera's auto exposure and noise,
+    then exposure / gamma / noise augmentation on the tensors;
   - (a) stage I: a supervised-contrastive InfoNCE on the global descriptors (positives: the same
     place, i.e. within 0.5 m and 20 deg, under any lighting; negatives: the other places of the batch,
     many from the same room);
@@ -307,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
           f"trained {trained['stage2_offset_error_px']}, untrained {untrained['stage2_offset_error_px']}")
     print(f"all poolings, trained: {trained['recall_at_1']}; hard queries: trained {trained['recall_at_1_hard']}, "
           f"untrained {untrained['recall_at_1_hard']}")
+    print(f"dark / very-dark queries: trained {trained['recall_at_1_dark']:.3f} / {trained['recall_at_1_very_dark']:.3f}, "
+          f"untrained {untrained['recall_at_1_dark']:.3f} / {untrained['recall_at_1_very_dark']:.3f}")
 
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / f"{DEFAULT_NAME}.pt"
@@ -336,7 +339,9 @@ def main(argv: list[str] | None = None) -> int:
                      "recall_at_1_hard_untrained": untrained["recall_at_1_hard"][args.pooling],
                      "by_pooling_trained": trained["recall_at_1"], "by_pooling_untrained": untrained["recall_at_1"],
                      "by_pooling_hard_trained": trained["recall_at_1_hard"],
-                     "by_pooling_hard_untrained": untrained["recall_at_1_hard"]},
+                     "by_pooling_hard_untrained": untrained["recall_at_1_hard"],
+                     **{f"recall_at_1_{k}{tag}": r[f"recall_at_1_{k}"] for k in ("dark", "very_dark")
+                        for tag, r in (("", trained), ("_untrained", untrained))}},
         "benchmark": bench,
         "options": {"160x120": "conv4_2 20x15 (stride 8 of the input = 16 px of a 320 px camera), conv5_2 10x7",
                     "224x168": "conv4_2 28x21 (11.4 px of a 320 px camera), conv5_2 14x10; ~2x the cost"},

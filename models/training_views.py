@@ -8,16 +8,18 @@ and hard queries (`render_eval_room`). Used by `models.train_features` and `mode
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 import sim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+import mujoco
 from models.features import resize
 from nav.types import Pose2D
 from scenes.rooms import TRAIN_SEEDS, random_room
 from sim.progress import progress_bar
+from sim.perturb import TORCH_LIGHT, Lighting, Perturbation
 from sim.robot import CameraConfig
 from sim.world import World
 
@@ -27,7 +29,30 @@ if TYPE_CHECKING:
 CAMERA = CameraConfig(width=320, height=240, fovy_deg=45.0)
 
 
-# --- lighting -----------------------------------------------------------------------------
+# --- lighting and sensor -------------------------------------------------------------------
+SENSOR_INPUT_WIDTH = 160
+"""Width (px) the navigation camera renders at; its read noise is stated at that resolution."""
+P_DARK, P_VERY_DARK = 0.3, 0.15
+"""Share of training renders under the dark regime (one light source left) and the very-dark one
+(room lights all but off, the robot's torch on): the lighting of SSM-Nav Table I."""
+
+
+class _Torch(Perturbation):
+    """Mounts the robot torch of `sim.perturb.Lighting` (off until a very-dark render turns it on)."""
+
+    def on_build(self, root, robot_root, rng) -> None:
+        Lighting(level="very-dark")._mount_torch(robot_root)
+
+
+def sensor(render_width: int) -> CameraConfig:
+    """The navigation camera's sensor model (auto exposure, gain-scaled read noise) for renders
+    `render_width` px wide: the noise std is scaled so that after the area resize to the network's
+    input it is the camera's (2 x 2 averaging of independent noise halves its std)."""
+    nav = CameraConfig(auto_exposure=True)
+    return replace(nav, width=render_width, height=render_width * 3 // 4,
+                   read_noise=nav.read_noise * render_width / SENSOR_INPUT_WIDTH)
+
+
 @dataclass
 class Lights:
     """The lights of a compiled world as built, to vary and restore at runtime (no recompile)."""
@@ -36,15 +61,24 @@ class Lights:
     ambient: np.ndarray
     active: np.ndarray
     headlight: np.ndarray
+    emission: np.ndarray
+    torch: int | None  # light id of the robot torch, if mounted
 
     @classmethod
     def of(cls, world: World) -> Lights:
         m = world.model
-        return cls(m.light_diffuse.copy(), m.light_ambient.copy(), m.light_active.copy(), m.vis.headlight.ambient.copy())
+        tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, TORCH_LIGHT)
+        active = m.light_active.copy()
+        if tid >= 0:
+            active[tid] = False  # the torch shines only in very-dark renders
+        return cls(m.light_diffuse.copy(), m.light_ambient.copy(), active, m.vis.headlight.ambient.copy(),
+                   m.mat_emission.copy(), tid if tid >= 0 else None)
 
     def apply(self, world: World, scale: np.ndarray | float = 1.0, on: np.ndarray | None = None,
-              tint: np.ndarray | None = None, headlight_scale: float = 1.0) -> None:
-        """Lights at `scale` x (per light) their built intensity, `tint` per light and channel, `on` mask."""
+              tint: np.ndarray | None = None, headlight_scale: float = 1.0, emission_scale: float = 1.0,
+              torch: float = 0.0) -> None:
+        """Lights at `scale` x (per light) their built intensity, `tint` per light and channel, `on`
+        mask; lamp panels glowing at `emission_scale`; the torch (if mounted) at intensity `torch` (0: off)."""
         m = world.model
         n = len(self.diffuse)
         k = np.broadcast_to(np.asarray(scale, dtype=float), (n,))[:, None] * (1.0 if tint is None else tint)
@@ -52,16 +86,41 @@ class Lights:
         m.light_ambient[:] = self.ambient * k
         m.light_active[:] = self.active if on is None else (self.active & on)
         m.vis.headlight.ambient[:] = self.headlight * headlight_scale
+        m.mat_emission[:] = self.emission * emission_scale
+        if self.torch is not None:
+            m.light_active[self.torch] = torch > 0
+            m.light_diffuse[self.torch] = self.diffuse[self.torch] * torch
+            m.light_ambient[self.torch] = 0.0
 
-    def randomise(self, world: World, rng: np.random.Generator) -> None:
-        """Training lighting: overall x0.3-1.5, each light x0.8-1.25, each off with p 0.25 (one stays
-        on), a +-20 % colour tint per light."""
+    def randomise(self, world: World, rng: np.random.Generator) -> str:
+        """Training lighting, one of three regimes; returns its name.
+        - "bright" (p 0.55): overall x0.3-1.5, each light x0.8-1.25, each off with p 0.25 (one
+          stays on), a +-20 % colour tint per light;
+        - "dark" (p 0.3): one light source left, at x0.15-0.8, the rest off, lamp panels dark, the
+          headlight's ambient x0.05-0.4 (SSM-Nav's dark lab, lit through a doorway);
+        - "very-dark" (p 0.15): every light at x0-0.05, ambient x0.02-0.1, the torch on at 0.5-1.0."""
         n = len(self.diffuse)
-        scale = rng.uniform(0.3, 1.5) * rng.uniform(0.8, 1.25, size=n)
-        on = rng.random(n) > 0.25
-        if n and not on.any():
-            on[rng.integers(n)] = True
-        self.apply(world, scale, on, 1.0 + rng.uniform(-0.2, 0.2, size=(n, 3)), float(rng.uniform(0.3, 1.5)))
+        room = np.ones(n, bool)
+        if self.torch is not None:
+            room[self.torch] = False
+        lit = np.flatnonzero(room & self.active)
+        u = rng.random()
+        if u < 1.0 - P_DARK - P_VERY_DARK or len(lit) == 0:
+            scale = rng.uniform(0.3, 1.5) * rng.uniform(0.8, 1.25, size=n)
+            on = rng.random(n) > 0.25
+            if len(lit) and not on[lit].any():
+                on[rng.choice(lit)] = True
+            self.apply(world, scale, on, 1.0 + rng.uniform(-0.2, 0.2, size=(n, 3)), float(rng.uniform(0.3, 1.5)))
+            return "bright"
+        if u < 1.0 - P_VERY_DARK:
+            on = np.zeros(n, bool)
+            on[rng.choice(lit)] = True
+            self.apply(world, rng.uniform(0.15, 0.8), on, 1.0 + rng.uniform(-0.2, 0.2, size=(n, 3)),
+                       float(rng.uniform(0.05, 0.4)), emission_scale=0.0)
+            return "dark"
+        self.apply(world, rng.uniform(0.0, 0.05, size=n), None, None, float(rng.uniform(0.02, 0.1)),
+                   emission_scale=0.0, torch=float(rng.uniform(0.5, 1.0)))
+        return "very-dark"
 
 
 def fx_px(height: int, fovy_deg: float) -> float:
@@ -94,9 +153,11 @@ class Views:
 
 
 def render_room(seed: int, n: int, args: Args, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """`n` places along the route of room `seed`: stratified arc length, lateral and yaw jitter."""
-    world = World(random_room(seed), camera=CAMERA)
+    """`n` places along the route of room `seed`: stratified arc length, lateral and yaw jitter;
+    each render under `Lights.randomise` lighting, through the navigation camera's sensor model."""
+    world = World(random_room(seed), camera=CAMERA, perturbations=(_Torch(),))
     lights = Lights.of(world)
+    camera = sensor(CAMERA.width)
     route = world.scene.route
     offset = camera_offset(world)
     s = (np.arange(n) + rng.random(n)) / n * route.length
@@ -113,7 +174,7 @@ def render_room(seed: int, n: int, args: Args, rng: np.random.Generator) -> dict
             lights.randomise(world, rng)
             base = cam - _rot(y) @ offset  # turn about the camera, not the base: a pure rotation
             world.teleport(Pose2D(float(base[0]), float(base[1]), float(y)))
-            out[key].append(resize(world.render()[0], args.input_size))
+            out[key].append(resize(camera.expose(world.render()[0], rng), args.input_size))
         out["xy"].append(cam)
         out["yaw"].append(yaw)
         out["dyaw"].append(dyaw)
@@ -139,15 +200,21 @@ def render_eval_room(seed: int, args: Args) -> dict[str, np.ndarray]:
     """Database along the route every eval_spacing_m (built lighting) and a query at each place
     (lateral +-0.15 m, yaw +-3 deg, every light dimmed to 0.4) - the lab test's protocol - plus,
     per place, the database view turned about the camera by U(-8, 8) deg and dimmed (stage II), and
-    a hard query (lateral +-0.5 m, yaw +-10 deg, random lighting as in training; its place is
-    the route point it was displaced from)."""
+    a hard query (lateral +-0.5 m, yaw +-10 deg, random lighting as in training, through the
+    camera's sensor model; its place is the route point it was displaced from), and queries as the lab's dark and very-dark repeats see
+    them (lateral +-0.15 m, yaw +-3 deg, through the camera's auto exposure and noise): "dark", one
+    light source left at x0.3, and "very_dark", every light at x0.02 with the robot's torch on."""
     rng = np.random.default_rng([seed, 1])
-    world = World(random_room(seed), camera=CAMERA)
+    world = World(random_room(seed), camera=CAMERA, perturbations=(_Torch(),))
     lights = Lights.of(world)
+    camera = sensor(CAMERA.width)
+    n_lights = len(lights.diffuse)
+    lit = [i for i in range(n_lights) if lights.active[i]]
     route = world.scene.route
     offset = camera_offset(world)
     s = np.arange(0.0, route.length, args.eval_spacing_m)
-    out: dict[str, list] = {"db": [], "q": [], "db_xy": [], "q_xy": [], "rot": [], "rot_dyaw": [], "hard": []}
+    out: dict[str, list] = {"db": [], "q": [], "db_xy": [], "q_xy": [], "rot": [], "rot_dyaw": [], "hard": [],
+                            "dark": [], "very_dark": [], "dark_xy": []}
     for si in s:
         xy, h = route.point_at(si), route.heading_at(si)
         lights.apply(world)
@@ -170,6 +237,16 @@ def render_eval_room(seed: int, args: Args) -> dict[str, np.ndarray]:
         xh = xy + np.array([-math.sin(h), math.cos(h)]) * rng.uniform(-0.5, 0.5)
         lights.randomise(world, rng)
         world.teleport(Pose2D(float(xh[0]), float(xh[1]), h + math.radians(rng.uniform(-10, 10))))
-        out["hard"].append(world.render()[0])
+        out["hard"].append(camera.expose(world.render()[0], rng))
+        # the lab's dark and very-dark repeats: one pose, two lightings, the camera's sensor model
+        xd = xy + np.array([-math.sin(h), math.cos(h)]) * rng.uniform(-0.15, 0.15)
+        world.teleport(Pose2D(float(xd[0]), float(xd[1]), h + math.radians(rng.uniform(-3, 3))))
+        one = np.zeros(n_lights, bool)
+        one[lit[int(rng.integers(len(lit)))]] = True
+        lights.apply(world, 0.3, one, headlight_scale=0.3, emission_scale=0.0)
+        out["dark"].append(camera.expose(world.render()[0], rng))
+        lights.apply(world, 0.02, None, headlight_scale=0.05, emission_scale=0.0, torch=0.8)
+        out["very_dark"].append(camera.expose(world.render()[0], rng))
+        out["dark_xy"].append(xd)
     world.close()
     return {k: np.asarray(v) for k, v in out.items()}

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Literal, get_args
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from nav.particle_filter import ParticleFilter, ParticleFilterConfig
 from nav.teachmap import TeachMap
 from nav.types import Command, Frame
 from nav.vpr import VPRConfig, normalise_spatial, spatial_match, stage1, stage2
+
+Search = Literal["scan", "creep-turn"]
+"""The lost-robot searches of `SSMNavConfig.search`."""
 
 # An extractor maps an RGB image to (global descriptor (D,), spatial map (C, h, w)).
 Extractor = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -56,6 +59,34 @@ class SSMNavConfig:
     """Turn rate of that turn on the spot, rad/s."""
     min_match_score: float = 0.02
     """Stage-II score below which the offset is not trusted and the heading is held."""
+    search: Search = "scan"
+    """What the robot does while the filter has no peak. "creep-turn" is the paper's scheme (Sec.
+    IV-A-5): creep forward at `v_unlocalised`, and after `relocalise_after_s` turn left by a random
+    angle. Departure, "scan" (the default; the paper expects "slightly more sophisticated" schemes
+    to do better): stop and look for `scan_dwell_s`, turn left by `scan_step_rad`, look again,
+    round a full turn; then face the heading whose views matched best, drive `scan_creep_m`
+    and scan again. A robot facing a wall turns round instead of creeping into it."""
+    scan_step_rad: float = 0.5
+    """Scan: turn between two looks (rad); under the camera's field of view, so views overlap."""
+    scan_dwell_s: float = 2.0
+    """Scan: time stopped at each heading, gathering stage-II evidence (s)."""
+    scan_first_look_s: float = 6.0
+    """Scan: the first look of each scan is longer: a robot that starts on the path, looking
+    along it, localises within ~5 s without moving (s)."""
+    scan_creep_m: float = 1.0
+    """Scan: distance driven towards the best-matching heading after a full turn (m)."""
+    scan_creep_speed: float = 0.15
+    """Scan: speed of that drive (m/s)."""
+    lost_score: float = 0.05
+    """Departure: a peak of the filter is trusted only while the selected keyframe's stage-II score
+    has a median of at least this over the last `confirm_s` (after a kidnap the score falls to
+    0.01-0.03, and garbage evidence can still form a peak; bright repeats run at ~0.9, very dark
+    ones at ~0.3). Untrusted for `lost_after_s` in a row, the filter starts afresh (uniform), as at
+    the start of a repeat. 0 turns both off (the paper's filter alone)."""
+    confirm_s: float = 1.0
+    """Window (s) of that median."""
+    lost_after_s: float = 3.0
+    """Time (s) a peak may stay untrusted before the filter is restarted."""
 
     def __post_init__(self) -> None:
         for name in ("v_max", "k_omega", "omega_max"):
@@ -68,6 +99,14 @@ class SSMNavConfig:
             raise ConfigError("SSMNavConfig.relocalise_after_s and relocalise_omega must be > 0")
         if not 0 <= self.v_min <= self.v_max:
             raise ConfigError(f"SSMNavConfig.v_min must be in [0, v_max={self.v_max}], got {self.v_min}")
+        if self.search not in get_args(Search):
+            raise ConfigError(f"SSMNavConfig.search must be one of {get_args(Search)}, got {self.search!r}")
+        for name in ("scan_step_rad", "scan_dwell_s", "scan_first_look_s", "scan_creep_m", "scan_creep_speed", "confirm_s",
+                     "lost_after_s"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"SSMNavConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.lost_score < 1:
+            raise ConfigError(f"SSMNavConfig.lost_score must be in [0, 1) (0: off), got {self.lost_score}")
 
 
 class SSMNav:
@@ -98,6 +137,10 @@ class SSMNav:
         self._omega_prev, self._v_prev, self._t_prev = 0.0, 0.0, None
         self._lost_since: float | None = None  # time the filter last lost its peak
         self._turn_left = 0.0  # rad of the relocalisation turn still to do
+        self._scan: _Scan | None = None
+        self._recent: list[tuple[float, float]] = []  # (t, selected keyframe's score), last confirm_s
+        self._doubt_since: float | None = None  # since when the filter's peak has been untrusted
+        self.resets = 0  # filter restarts by the tracking-lost check
 
     def step(self, frame: Frame) -> Command:
         """One decision: features, two-stage VPR, filter, keyframe, offset -> (v, omega)."""
@@ -130,7 +173,7 @@ class SSMNav:
         # taught heading, so turn right (negative omega).
         offset_px = match.offset_cells * self.stride
         bearing = math.atan2(offset_px, self.fx)
-        localised = self.pf.localised
+        localised = self._trusted(frame.t, match.score, self.pf.localised)
         if match.score >= c.min_match_score and localised:
             omega = float(np.clip(-c.k_omega * bearing, -c.omega_max, c.omega_max))
         else:
@@ -138,22 +181,52 @@ class SSMNav:
         # SSM-Nav Sec. III-C: speed reduced in proportion to the turning applied in the previous step.
         v = c.v_max - (c.v_max - c.v_min) * min(1.0, abs(self._omega_prev) / c.omega_max)
         if not localised:
-            v, omega = self._search(frame)
+            v, omega = self._search(frame, float(scores.max()) if len(scores) else 0.0)
         else:
-            self._lost_since, self._turn_left = None, 0.0
+            self._lost_since, self._turn_left, self._scan = None, 0.0, None
         self._omega_prev, self._v_prev, self._t_prev = omega, v, frame.t
         t_s2 += lap()  # the selected keyframe's offset is stage-II work too
         self._tel = {"latency_ms": {"features": t_feat, "stage1": t_s1, "stage2": t_s2, "filter": t_pf,
                                     "total": t_feat + t_s1 + t_s2 + t_pf},
                      "estimate_m": est, "keyframe": int(key), "offset_px": float(offset_px),
-                     "match_score": float(match.score), "localised": bool(localised),
+                     "match_score": float(match.score), "localised": bool(localised), "resets": self.resets,
+                     "search": self._scan.phase if self._scan is not None else None,
                      "candidates": cands.tolist(), "scores": scores.tolist(), "v": v, "omega": omega,
                      **{f"pf_{k}": v_ for k, v_ in self.pf.summary().items() if k != "estimate_m"}}
         return Command(v, omega)
 
-    def _search(self, frame: Frame) -> tuple[float, float]:
-        """Not localised: creep forward to gather evidence; after `relocalise_after_s` without a peak,
-        turn left on the spot by a random angle, then creep again (SSM-Nav Sec. IV-A-5)."""
+    def _trusted(self, t: float, score: float, peak: bool) -> bool:
+        """Whether the filter has a peak (`peak`) backed by the images: the selected keyframe's score
+        has a median >= `lost_score` over the last `confirm_s`. A peak untrusted for
+        `lost_after_s` restarts the filter (uniform particles)."""
+        c = self.config
+        if c.lost_score <= 0:
+            return peak
+        self._recent.append((t, score))
+        while self._recent[0][0] < t - c.confirm_s - 1e-6:
+            self._recent.pop(0)
+        if not peak or float(np.median([v for _, v in self._recent])) >= c.lost_score:
+            self._doubt_since = None
+            return peak
+        if self._doubt_since is None:
+            self._doubt_since = t
+        elif t - self._doubt_since >= c.lost_after_s - 1e-6:
+            self.pf.reset()  # start localisation afresh (SSM-Nav Sec. III-B's initial state)
+            self.resets += 1
+            self._doubt_since = None
+        return False
+
+    def _search(self, frame: Frame, best_score: float) -> tuple[float, float]:
+        """Not localised: the configured search (`SSMNavConfig.search`)."""
+        if self.config.search == "scan":
+            if self._scan is None:
+                self._scan = _Scan(self.config, frame.t)
+            return self._scan.step(frame, best_score)
+        return self._creep_turn(frame)
+
+    def _creep_turn(self, frame: Frame) -> tuple[float, float]:
+        """SSM-Nav Sec. IV-A-5: creep forward to gather evidence; after `relocalise_after_s` without
+        a peak, turn left on the spot by a random angle, then creep again."""
         c = self.config
         if self._turn_left > 0:
             self._turn_left -= abs(frame.odom.d_heading)
@@ -169,3 +242,49 @@ class SSMNav:
 
     def telemetry(self) -> dict[str, Any]:
         return dict(self._tel)
+
+
+class _Scan:
+    """The "scan" search: look (the first time for longer), turn by a step, look, ... round a full
+    turn; face the heading whose looks matched best (median of the best stage-II score per look);
+    drive a little; repeat. Headings are integrated wheel odometry, relative to the scan's start."""
+
+    def __init__(self, config: SSMNavConfig, t: float) -> None:
+        self.c = config
+        self.phase, self.since = "look", t
+        self.heading = 0.0  # odometric heading since the scan began (rad)
+        self.turned = 0.0  # rad turned so far in this revolution
+        self.target = 0.0  # rad still to turn (turn / face phases) or m still to drive (drive)
+        self.looks: list[tuple[float, float]] = []  # (heading, median best score of the look)
+        self._scores: list[float] = []
+
+    def step(self, frame: Frame, best_score: float) -> tuple[float, float]:
+        c = self.c
+        self.heading += frame.odom.d_heading
+        if self.phase == "look":
+            self._scores.append(best_score)
+            if frame.t - self.since < (c.scan_first_look_s if not self.looks else c.scan_dwell_s):
+                return 0.0, 0.0
+            self.looks.append((self.heading, float(np.median(self._scores))))
+            self._scores = []
+            if self.turned < 2 * math.pi - 1e-6:
+                self.phase, self.target = "turn", min(c.scan_step_rad, 2 * math.pi - self.turned)
+            else:
+                best = max(self.looks, key=lambda hs: hs[1])[0]
+                self.phase, self.target = "face", (best - self.heading) % (2 * math.pi)
+        if self.phase in ("turn", "face"):
+            self.target -= abs(frame.odom.d_heading)
+            if self.phase == "turn":
+                self.turned += abs(frame.odom.d_heading)
+            if self.target > 0.02:
+                return 0.0, c.relocalise_omega
+            if self.phase == "turn":
+                self.phase, self.since = "look", frame.t
+                return 0.0, 0.0
+            self.phase, self.target = "drive", c.scan_creep_m
+        if self.phase == "drive":
+            self.target -= abs(frame.odom.d_distance)
+            if self.target > 0:
+                return c.scan_creep_speed, 0.0
+            self.__init__(c, frame.t)  # a new scan from here
+        return 0.0, 0.0

@@ -22,8 +22,19 @@ BUMP_M = 0.08  # height of the ground's bumps (m)
 # SSM-Nav Sec. IV-B: 220 m, paved and unpaved, sharp corners. (x, y) in metres.
 LOOP = np.array([[-35.0, -20.0], [35.0, -20.0], [35.0, 5.0], [15.0, 5.0], [15.0, 20.0], [-35.0, 20.0]])
 PAVED_LEGS = (0, 1, 4)  # legs (from vertex i to i+1) that are asphalt; the others are gravel
+BUILDINGS = (((-1.0, -4.0), (22.0, 10.0), 12.0), ((-22.0, 0.0), (6.0, 20.0), 7.0),
+             ((27.0, -8.0), (8.0, 9.0), 9.0), ((0.0, -32.0), (40.0, 8.0), 14.0),
+             ((-47.0, 0.0), (6.0, 30.0), 10.0), ((47.0, -12.0), (7.0, 20.0), 16.0),
+             ((-10.0, 31.0), (30.0, 7.0), 9.0), ((28.0, 22.0), (12.0, 10.0), 11.0))
+"""Buildings around and inside the loop: (centre xy, size xy, height) in m, all at least 4 m from
+the paths (tests/scenes checks the clearance)."""
 N_CHECKPOINTS = 8  # SSM-Nav Sec. IV-B: error measured by hand at 8 places
 VARIANTS = ("default",)
+
+
+def building_rects() -> list[tuple[float, float, float, float]]:
+    """Each building's footprint (x0, y0, x1, y1), m."""
+    return [(c[0] - w / 2, c[1] - d / 2, c[0] + w / 2, c[1] + d / 2) for c, (w, d), _ in BUILDINGS]
 
 
 def checkpoints(route: Route, n: int = N_CHECKPOINTS) -> np.ndarray:
@@ -117,11 +128,7 @@ def build(variant: str = "default", offscreen: tuple[int, int] = (640, 480)) -> 
     root.worldbody.add("geom", name="ground", type="hfield", hfield=hfield, material=ground_mat,
                        friction=[1.0, 0.005, 0.0001])
 
-    # buildings around and inside the loop, at least 6 m from the paths
-    for centre, size, height in (((0.0, 0.0), (30.0, 14.0), 12.0), ((-20.0, 0.0), (6.0, 20.0), 7.0),
-                                 ((28.0, -7.0), (8.0, 9.0), 9.0), ((0.0, -32.0), (40.0, 8.0), 14.0),
-                                 ((-47.0, 0.0), (6.0, 30.0), 10.0), ((47.0, -12.0), (7.0, 20.0), 16.0),
-                                 ((-10.0, 31.0), (30.0, 7.0), 9.0), ((28.0, 22.0), (12.0, 10.0), 11.0)):
+    for centre, size, height in BUILDINGS:
         _building(b, centre, size, height)
     leaves = b.material(textures.plaster(b.rng, (0.3, 0.55, 0.25)), repeat=(2, 2))
     bark = b.material(textures.wood(b.rng, (0.4, 0.3, 0.2)), repeat=(1, 2))
@@ -136,7 +143,8 @@ def build(variant: str = "default", offscreen: tuple[int, int] = (640, 480)) -> 
     regions = {"south": (-55.0, -40.0, 55.0, -10.0), "east": (20.0, -10.0, 55.0, 40.0),
                "north": (-55.0, 10.0, 20.0, 40.0), "west": (-55.0, -10.0, -25.0, 10.0)}
     return SceneSpec("campus", variant, root, route, start, regions, offscreen,
-                     footprints=[(-15.0, -7.0, 15.0, 7.0), (-23.0, -10.0, -17.0, 10.0), (24.0, -11.5, 32.0, -2.5)])
+                     footprints=[r for r in building_rects() if -35.0 < (r[0] + r[2]) / 2 < 35.0
+                                 and -20.0 < (r[1] + r[3]) / 2 < 20.0])  # those inside the loop, for plots
 
 
 def _bumps(rng: np.random.Generator, nrow: int, ncol: int) -> np.ndarray:

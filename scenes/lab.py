@@ -1,7 +1,9 @@
 """The built-in lab: a 14 m x 10 m room with a central pillar, furniture, posters and ceiling lights.
 
 Modelled on SSM-Nav Sec. IV-A (Fig. 3): a closed teach route of about 34 m with sharp corners
-around the central pillar. Fixed layout, fixed texture seed: the same lab on every machine.
+around the central pillar; the furniture stands between the route and the walls, the working
+area inside the loop holds only the pillar. Fixed layout, fixed texture seed: the same lab on
+every machine.
 """
 from __future__ import annotations
 
@@ -79,12 +81,13 @@ def build(variant: str = "default", offscreen: tuple[int, int] = (640, 480)) -> 
     props.cabinet(b, (-sx + 0.5, -sy + 0.5), np.pi / 4, width=0.8, height=1.3)
     props.shelf(b, (sx - 0.45, sy - 0.45), -3 * np.pi / 4, width=0.9, height=1.6)
     props.table(b, (-sx + 0.6, sy - 0.7), (0.8, 1.2))
-    # ... and inside it, around the pillar
-    props.table(b, (-3.4, 0.0), (0.8, 1.6))
-    props.table(b, (3.4, 0.3), (0.8, 1.4), yaw=0.1)
-    props.cabinet(b, (-1.6, 1.3), 0.0, width=0.9, height=1.2)
-    props.crate(b, (1.6, -1.2), 0.7, 0.3)
-    props.crate(b, (1.7, 1.3), 0.5, -0.2)
+    props.table(b, (-sx + 0.65, 0.2), (0.8, 1.6))
+    props.table(b, (-1.5, -sy + 0.35), (1.2, 0.6), yaw=0.05)
+    props.cabinet(b, (-5.0, sy - 0.23), -np.pi / 2, width=0.9, height=1.2)
+    props.crate(b, (1.75, -sy + 0.5), 0.7, 0.3)
+    props.crate(b, (1.0, sy - 0.5), 0.5, -0.2)
+    # ... and none inside it but the pillar: the paper's working area is clear (Figs. 7-8), and a
+    # kidnapped or badly started robot, which has no obstacle sensing, must be able to cross it
 
     route = Route(points, closed)
     start = Pose2D(float(points[0, 0]), float(points[0, 1]), route.heading_at(0.0))

@@ -46,7 +46,7 @@ class EpisodeLog:
         tel = self.telemetry
         out = {"t": np.asarray(self.t), "gt": np.asarray(self.gt), "progress": np.asarray(self.progress),
                "cmd": np.asarray(self.cmd), "step_ms": np.asarray(self.step_ms)}
-        for key in ("estimate_m", "keyframe", "offset_px", "match_score", "localised"):
+        for key in ("estimate_m", "keyframe", "offset_px", "match_score", "localised", "resets"):
             out[key] = np.asarray([d.get(key, np.nan) for d in tel], dtype=float)
         return out
 

@@ -258,13 +258,19 @@ KIDNAP_AT_S = 25.0  # s into the repeat: the filter has long converged
 
 def _kidnap_poses() -> list[tuple[str, Pose2D]]:
     """4 poses at the pillar's corners facing out, 4 at the lab's working-area corners facing out,
-    4 random (seeded) - SSM-Nav Fig. 8. Pillar and room corners are pushed out / in along their
-    diagonal until the robot fits (contact check)."""
+    4 random (seeded) - SSM-Nav Fig. 8. Each is where the robot, set down, can turn on the spot
+    (it fits at every heading): it has no obstacle sensing, and a robot wedged against a wall or
+    between table legs cannot turn round as the paper's did. Pillar and room corners are pushed
+    out / in along their diagonal until that holds."""
     import scenes
     from sim.perturb import robot_collides
     from sim.world import World
 
     world = World(scenes.build("lab"), camera=TrialConfig().camera)
+
+    def can_turn(x: float, y: float) -> bool:
+        return not any(robot_collides(world, Pose2D(x, y, math.radians(a))) for a in range(0, 360, 10))
+
     out = []
     for name, corners, step in (("pillar", [(1, 1), (-1, 1), (-1, -1), (1, -1)], 1),
                                 ("room", [(1, 1), (-1, 1), (-1, -1), (1, -1)], -1)):
@@ -272,15 +278,14 @@ def _kidnap_poses() -> list[tuple[str, Pose2D]]:
             r = 0.9 if name == "pillar" else 6.2
             while True:
                 x, y = (r * sx, r * 0.7 * sy) if name == "room" else (r * sx, r * sy)
-                pose = Pose2D(x, y, math.atan2(sy, sx))  # facing out of the room / away from the pillar
-                if not robot_collides(world, pose):
+                if can_turn(x, y):
                     break
                 r += 0.05 * step
-            out.append((f"{name} ({sx:+d},{sy:+d})", pose))
+            out.append((f"{name} ({sx:+d},{sy:+d})", Pose2D(x, y, math.atan2(sy, sx))))  # facing out
     rng = np.random.default_rng(8)
     while len(out) < 12:
         pose = Pose2D(float(rng.uniform(-5.5, 5.5)), float(rng.uniform(-3.8, 3.8)), float(rng.uniform(-np.pi, np.pi)))
-        if not robot_collides(world, pose):
+        if can_turn(pose.x, pose.y):
             out.append((f"random {len(out) - 7}", pose))
     world.close()
     return out

@@ -15,7 +15,8 @@ A sweep file varies any scenario field by its key path (`nav.vpr.N`, `repeat_con
     [random.params]
     "nav.pf.odom_noise" = { uniform = [0.02, 0.1] }   # also loguniform, randint (inclusive), choice
 
-A trial's id is a hash of its resolved configuration (every field, the seed included). The results
+A trial's id is a hash of its resolved configuration (every field, the seed included) and of the
+shipped feature weights' sha256, so a sweep rerun after retraining is another sweep. The results
 live in `<out>/results.jsonl`: a header line naming the sweep (a hash of its trial ids), then one
 record per finished trial, appended and fsynced as each finishes; artifacts go to
 `<out>/trials/<trial_id>/`. A rerun skips the trials already recorded, so a killed sweep resumes and
@@ -173,8 +174,16 @@ def sweep_from_dict(data: dict[str, Any], source: str = "<sweep>", base_dir: Pat
 
 
 def trial_id(config: dict[str, Any]) -> str:
-    """The hash of a resolved scenario (plain data, every field, the seed included)."""
-    return _hash(json.dumps(config, sort_keys=True, separators=(",", ":")))
+    """The hash of a resolved scenario (plain data, every field, the seed included) and of the
+    shipped feature weights it runs with: results made with other weights are another trial."""
+    return _hash(json.dumps(config, sort_keys=True, separators=(",", ":")) + "\nweights " + _weights_sha256())
+
+
+@functools.cache
+def _weights_sha256() -> str:
+    from models.features import read_manifest
+
+    return str(read_manifest().get("sha256", "unknown"))
 
 
 def set_path(data: dict[str, Any], key: str, value: Any, fail: Callable[[str], Exception]) -> None:

@@ -130,7 +130,7 @@ def test_swapped_posters_change_the_image_on_posters_only():
 def test_removed_objects_are_invisible_and_intangible():
     cam = CameraConfig(width=64, height=48, depth=True)
     plain, shifted = _world(camera=cam), _world(DomainShift(kinds=("crate",), remove_fraction=1.0), camera=cam)
-    pose = Pose2D(0.0, 0.0 - 1.2, 0.0)  # looks east at the crate at (1.6, -1.2)
+    pose = Pose2D(1.75, -3.0, -math.pi / 2)  # looks south at the crate at (1.75, -4.5)
     crates = _geoms(plain, "crate")
     plain.teleport(pose)
     shifted.teleport(pose)
@@ -140,7 +140,7 @@ def test_removed_objects_are_invisible_and_intangible():
     (_, d0), (_, d1) = plain.render(), shifted.render()
     assert np.all(d1[seen] > d0[seen] + 0.3)  # depth rays now pass where the crate was
     # and the robot can stand where a crate stands (no contact)
-    assert robot_collides(plain, Pose2D(1.6, -1.2, 0.0)) and not robot_collides(shifted, Pose2D(1.6, -1.2, 0.0))
+    assert robot_collides(plain, Pose2D(1.75, -4.5, 0.0)) and not robot_collides(shifted, Pose2D(1.75, -4.5, 0.0))
 
 
 def test_new_floor_changes_floor_pixels_only():
@@ -178,10 +178,10 @@ def test_moved_props_keep_their_shape_move_the_stated_distance_and_collide_there
         if not name.startswith("table"):
             assert (i in moved) == (inside(i) and name.startswith(("crate", "cabinet"))), name
     crate = next(i for i in moved if m.geom(i).name.startswith("crate"))
-    new_xy, old_xy = shifted.model.geom_pos[crate, :2], m.geom_pos[crate, :2]
+    new_xy = shifted.model.geom_pos[crate, :2]
     # the midphase would miss a geom moved after compilation: the robot must touch it at its new place
     assert robot_collides(shifted, Pose2D(*map(float, new_xy), 0.0))
-    assert not robot_collides(shifted, Pose2D(*map(float, 2 * old_xy - new_xy), 0.0))
+    assert not robot_collides(shifted, Pose2D(0.0, -3.25, 0.0))  # and not everywhere: the route's start is free
 
 
 def test_added_box_is_seen_and_blocks_the_robot():
