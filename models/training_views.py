@@ -41,7 +41,7 @@ class _Torch(Perturbation):
     """Mounts the robot torch of `sim.perturb.Lighting` (off until a very-dark render turns it on)."""
 
     def on_build(self, root, robot_root, rng) -> None:
-        Lighting(level="very-dark")._mount_torch(robot_root)
+        Lighting(level="very-dark").mount_torch(robot_root)
 
 
 def sensor(render_width: int) -> CameraConfig:
@@ -201,9 +201,10 @@ def render_eval_room(seed: int, args: Args) -> dict[str, np.ndarray]:
     (lateral +-0.15 m, yaw +-3 deg, every light dimmed to 0.4) - the lab test's protocol - plus,
     per place, the database view turned about the camera by U(-8, 8) deg and dimmed (stage II), and
     a hard query (lateral +-0.5 m, yaw +-10 deg, random lighting as in training, through the
-    camera's sensor model; its place is the route point it was displaced from), and queries as the lab's dark and very-dark repeats see
-    them (lateral +-0.15 m, yaw +-3 deg, through the camera's auto exposure and noise): "dark", one
-    light source left at x0.3, and "very_dark", every light at x0.02 with the robot's torch on."""
+    camera's sensor model; its place is the route point it was displaced from), and queries as the
+    lab's dark and very-dark repeats see them (lateral +-0.15 m, yaw +-3 deg, through the camera's
+    auto exposure and noise): "dark", one light source left at x0.3, and "very_dark", every light
+    at x0.02 with the robot's torch on."""
     rng = np.random.default_rng([seed, 1])
     world = World(random_room(seed), camera=CAMERA, perturbations=(_Torch(),))
     lights = Lights.of(world)

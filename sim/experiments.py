@@ -357,7 +357,7 @@ def _commit() -> str:
         return "unknown"
 
 
-def _markdown(exp: Experiment, rows: list[dict], extra: dict, wall: float) -> str:
+def _markdown(exp: Experiment, rows: list[dict], extra: dict, timing: str) -> str:
     def fmt(v: Any) -> str:
         if isinstance(v, float):
             return "-" if not math.isfinite(v) else f"{v:.3f}"
@@ -366,22 +366,45 @@ def _markdown(exp: Experiment, rows: list[dict], extra: dict, wall: float) -> st
     lines = [f"# {exp.name}", "", f"Paper: {exp.paper}.", "", "| " + " | ".join(exp.columns) + " |",
              "|" + "---|" * len(exp.columns)]
     lines += ["| " + " | ".join(fmt(r.get(c)) for c in exp.columns) + " |" for r in rows]
-    lines += ["", *(f"- {k}: {fmt(v)}" for k, v in extra.items()), f"- wall time: {wall:.0f} s", ""]
+    lines += ["", *(f"- {k}: {fmt(v)}" for k, v in extra.items()), f"- wall time: {timing}", ""]
     failed = [r for r in rows if r.get("status") == "failed"]
     if failed:
         lines += ["Failed trials:", *(f"- {r.get('case', r)}: {r.get('error')}" for r in failed), ""]
     return "\n".join(lines)
 
 
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """`KEY=VALUE` strings (a scenario key path, a TOML value: `nav.search="creep-turn"`,
+    `nav.vpr.N=10`) -> {key: value}."""
+    import tomllib
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {item!r}: write KEY=VALUE, e.g. --set nav.search='\"creep-turn\"' or nav.vpr.N=10")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"--set {item!r}: the value is not TOML ({exc}); quote strings: "
+                              f"{key.strip()}='\"{value}\"'") from None
+    return out
+
+
 def run_experiment(name: str, out_dir: Path = Path("results/experiments"), backend: str = "local",
-                   workers: int | None = None, address: str | None = None, show_progress: bool = True) -> dict:
-    """Run experiment `name` through the sweep machinery; write NAME.json, NAME.md and NAME.png."""
+                   workers: int | None = None, address: str | None = None, show_progress: bool = True,
+                   overrides: dict[str, Any] | None = None) -> dict:
+    """Run experiment `name` through the sweep machinery; write NAME.json, NAME.md and NAME.png.
+    `overrides` ({scenario key path: value}) change every case's configuration the same way, e.g.
+    the paper's lost-robot search: {"nav.search": "creep-turn", "nav.lost_score": 0.0}."""
     if name not in EXPERIMENTS:
         raise ConfigError(f"unknown experiment {name!r}: choose one of {', '.join(EXPERIMENTS)}")
     exp = EXPERIMENTS[name]
     t0 = time.perf_counter()
     cases = exp.cases()
     trials = []
+    if overrides:
+        cases = [Case(c.keys, _overridden(c.config, overrides)) for c in cases]
     for c in cases:
         data = scenario_to_dict(c.config)
         trials.append(Trial(trial_id(data), data, {k: v for k, v in c.keys.items()}))
@@ -392,14 +415,28 @@ def run_experiment(name: str, out_dir: Path = Path("results/experiments"), backe
     dirs = [folder / "trials" / t.trial_id for t in trials]
     rows, extra = exp.rows(cases, records, dirs)
     wall = time.perf_counter() - t0
-    out = {"experiment": name, "paper": exp.paper, "rows": rows, **extra, "wall_s": wall, "commit": _commit(),
+    trial_s = sum(float(r.get("timing", {}).get("wall_s", 0.0)) for r in records)
+    out = {"experiment": name, "paper": exp.paper, "rows": rows, **extra, "overrides": overrides or {}, "wall_s": wall,
+           "trials_resumed": result.resumed, "trials_wall_s_sum": trial_s, "commit": _commit(),
            "seeds": sorted({c.config.seed for c in cases}), "configs": [t.config for t in trials],
            "trial_ids": [t.trial_id for t in trials], "results": str(result.results_path)}
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write(out_dir / f"{name}.json", lambda f: f.write(json.dumps(out, indent=2, default=str).encode()))
-    atomic_write(out_dir / f"{name}.md", lambda f: f.write(_markdown(exp, rows, extra, wall).encode()))
+    timing = (f"{wall:.0f} s on this machine ({len(trials) - result.resumed} trials run, {result.resumed} resumed "
+              f"from {result.results_path.name}; the trials' own wall times sum to {trial_s:.0f} s)")
+    atomic_write(out_dir / f"{name}.md", lambda f: f.write(_markdown(exp, rows, extra, timing).encode()))
     exp.figure(rows, out_dir / f"{name}.png")
     return out
+
+
+def _overridden(config: TrialConfig, overrides: dict[str, Any]) -> TrialConfig:
+    from sim.scenario import scenario_from_dict
+    from sim.sweep import set_path
+
+    data = scenario_to_dict(config)
+    for key, value in overrides.items():
+        set_path(data, key, value, lambda m, k=key: ConfigError(f"--set {k}: {m}"))
+    return scenario_from_dict(data, "--set")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -409,9 +446,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--address", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change every case's scenario field KEY (a TOML value), e.g. --set nav.vpr.N=10; "
+                        "write into another --out")
     args = p.parse_args(argv)
+    overrides = parse_overrides(args.set)
     for name in (EXPERIMENTS if args.name == "all" else [args.name]):
-        out = run_experiment(name, args.out, args.backend, args.workers, args.address)
+        out = run_experiment(name, args.out, args.backend, args.workers, args.address, overrides=overrides)
         print((args.out / f"{name}.md").read_text())
         print(f"wrote {args.out / name}.json / .md / .png in {out['wall_s']:.0f} s")
     return 0

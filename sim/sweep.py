@@ -16,7 +16,8 @@ A sweep file varies any scenario field by its key path (`nav.vpr.N`, `repeat_con
     "nav.pf.odom_noise" = { uniform = [0.02, 0.1] }   # also loguniform, randint (inclusive), choice
 
 A trial's id is a hash of its resolved configuration (every field, the seed included) and of the
-shipped feature weights' sha256, so a sweep rerun after retraining is another sweep. The results
+shipped feature weights' sha256, so a sweep rerun after retraining is another sweep (the code's
+version is not in it: after changing the simulator or a navigator, give the sweep a new --out). The results
 live in `<out>/results.jsonl`: a header line naming the sweep (a hash of its trial ids), then one
 record per finished trial, appended and fsynced as each finishes; artifacts go to
 `<out>/trials/<trial_id>/`. A rerun skips the trials already recorded, so a killed sweep resumes and

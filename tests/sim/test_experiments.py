@@ -25,12 +25,34 @@ def test_table1_uses_5_candidates_in_bright_and_10_in_the_dark():
     assert ssm == {"bright": 5, "dark": 10, "very-dark": 10}
 
 
-def test_kidnap_poses_face_out_and_are_free():
+def test_kidnap_poses_face_out_and_leave_room_to_turn():
+    import scenes
+    from sim.perturb import robot_collides
+    from sim.world import World
+
     poses = experiments._kidnap_poses()
     assert [n.split()[0] for n, _ in poses] == ["pillar"] * 4 + ["room"] * 4 + ["random"] * 4
     for name, p in poses[:8]:
         outward = math.atan2(p.y, p.x)  # away from the pillar / towards the room's corner
         assert abs((p.yaw - outward + math.pi) % (2 * math.pi) - math.pi) < math.radians(20), name
+    world = World(scenes.build("lab"), camera=experiments.TrialConfig().camera)
+    for name, p in poses:  # free at every heading, in 5 deg steps (the protocol checks 10 deg steps)
+        assert not any(robot_collides(world, experiments.Pose2D(p.x, p.y, math.radians(a)))
+                       for a in range(0, 360, 5)), name
+    world.close()
+
+
+def test_overrides_change_every_case_and_bad_ones_are_named():
+    o = experiments.parse_overrides(['nav.search="creep-turn"', "nav.lost_score=0.0", "repeat.laps=1"])
+    assert o == {"nav.search": "creep-turn", "nav.lost_score": 0.0, "repeat.laps": 1}
+    c = experiments._overridden(experiments.TrialConfig(), o)
+    assert (c.nav.search, c.nav.lost_score, c.repeat.laps) == ("creep-turn", 0.0, 1)
+    with pytest.raises(ConfigError, match="not TOML.*quote strings"):
+        experiments.parse_overrides(["nav.search=creep-turn"])
+    with pytest.raises(ConfigError, match="nav.serch: unknown key"):
+        experiments._overridden(experiments.TrialConfig(), {"nav.serch": "scan"})
+    with pytest.raises(ConfigError, match="KEY=VALUE"):
+        experiments.parse_overrides(["nav.search"])
 
 
 def test_unknown_experiment_names_the_choices(tmp_path):

@@ -384,6 +384,6 @@ def test_unknown_region_is_refused_listing_the_regions():
 
 
 def test_every_perturbation_is_registered_under_its_scenario_name():
-    assert {k: v for k, v in PERTURBATIONS.items() if v.__module__ == "sim.perturb"} == {
+    assert {k: v for k, v in PERTURBATIONS.items() if v.__module__.startswith("sim.perturb.")} == {
         "lighting": Lighting, "domain-shift": DomainShift, "camera": CameraEffects, "odometry": OdometryError,
         "sideways-push": SidewaysPush, "start-pose": StartPose, "kidnap": Kidnap}
