@@ -56,12 +56,11 @@ def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_
             with torch.inference_mode():
                 dg, qg = global_descriptor(c5["db"], p).numpy(), global_descriptor(c5["q"], p).numpy()
                 hg = global_descriptor(c5["hard"], p).numpy()
+                if p == poolings[0]:
+                    for key in dark:
+                        dark[key].append(recall_at_1(dg, r["db_xy"], global_descriptor(c5[key], p).numpy(), r["dark_xy"]))
             recall[p].append(recall_at_1(dg, r["db_xy"], qg, r["q_xy"]))
             hard[p].append(recall_at_1(dg, r["db_xy"], hg, r["db_xy"]))
-        with torch.inference_mode():
-            dg = global_descriptor(c5["db"], poolings[0]).numpy()
-            for key in dark:
-                dark[key].append(recall_at_1(dg, r["db_xy"], global_descriptor(c5[key], poolings[0]).numpy(), r["dark_xy"]))
         _, H, W = c4["db"].shape[1:]
         for k, dyaw in enumerate(r["rot_dyaw"]):
             m = spatial_match(normalise_spatial(c4["rot"][k]), normalise_spatial(c4["db"][k]), H, W, VPRConfig())
@@ -129,3 +128,32 @@ def print_benchmark(rows: list[dict]) -> None:
         table.add_row(str(r["threads"]), str(tuple(r["widths"])), "x".join(map(str, r["input_size"])),
                       f"{r['median_ms']:.1f}", f"{r['min_ms']:.1f}", str(tuple(r["conv4_2"])), f"{r['stride_px_at_320']:.1f}")
     Console(width=110).print(table)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m models.feature_eval [--weights PATH]`: the held-out evaluation of `tnr train
+    features` (same rooms, same protocol) for a weight file, e.g. an earlier commit's, printed as JSON."""
+    import argparse
+    import json
+
+    from models.features import WEIGHTS_DIR, load_checkpoint, read_manifest
+    from models.train_features import Args
+    from models.training_views import render_eval_room
+    from scenes.rooms import HELDOUT_SEEDS
+
+    d = Args()
+    p = argparse.ArgumentParser(prog="python -m models.feature_eval", description=main.__doc__.splitlines()[0])
+    p.add_argument("--weights", type=str, default=str(WEIGHTS_DIR / read_manifest()["file"]))
+    p.add_argument("--eval-rooms", type=int, default=d.eval_rooms)
+    a = p.parse_args(argv)
+    torch.set_num_threads(2)
+    ext = load_checkpoint(a.weights, d.input_size, d.pooling)
+    rooms = [render_eval_room(HELDOUT_SEEDS[0] + i, d) for i in range(a.eval_rooms)]
+    print(json.dumps(held_out_eval(ext.net, rooms, d.input_size, (d.pooling,)), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

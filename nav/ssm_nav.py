@@ -251,6 +251,10 @@ class _Scan:
 
     def __init__(self, config: SSMNavConfig, t: float) -> None:
         self.c = config
+        self.restart(t)
+
+    def restart(self, t: float) -> None:
+        """A new scan from where the robot stands."""
         self.phase, self.since = "look", t
         self.heading = 0.0  # odometric heading since the scan began (rad)
         self.turned = 0.0  # rad turned so far in this revolution
@@ -286,5 +290,5 @@ class _Scan:
             self.target -= abs(frame.odom.d_distance)
             if self.target > 0:
                 return c.scan_creep_speed, 0.0
-            self.__init__(c, frame.t)  # a new scan from here
+            self.restart(frame.t)
         return 0.0, 0.0

@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import time
+import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
@@ -23,8 +24,8 @@ from nav.types import Pose2D
 from scenes.route import Route
 from sim import metrics, perturb
 from sim.closed_loop import RepeatConfig
-from sim.scenario import scenario_to_dict
-from sim.sweep import Sweep, Trial, run_sweep, trial_id
+from sim.scenario import scenario_from_dict, scenario_to_dict
+from sim.sweep import Sweep, Trial, run_sweep, set_path, trial_id
 from sim.teach import taught_path
 from sim.teleop import PursuitConfig
 from sim.trial import TrialConfig
@@ -376,8 +377,6 @@ def _markdown(exp: Experiment, rows: list[dict], extra: dict, timing: str) -> st
 def parse_overrides(items: list[str]) -> dict[str, Any]:
     """`KEY=VALUE` strings (a scenario key path, a TOML value: `nav.search="creep-turn"`,
     `nav.vpr.N=10`) -> {key: value}."""
-    import tomllib
-
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -430,9 +429,6 @@ def run_experiment(name: str, out_dir: Path = Path("results/experiments"), backe
 
 
 def _overridden(config: TrialConfig, overrides: dict[str, Any]) -> TrialConfig:
-    from sim.scenario import scenario_from_dict
-    from sim.sweep import set_path
-
     data = scenario_to_dict(config)
     for key, value in overrides.items():
         set_path(data, key, value, lambda m, k=key: ConfigError(f"--set {k}: {m}"))
