@@ -82,6 +82,22 @@ class Navigator(Protocol):
     def telemetry(self) -> dict[str, Any]: ...
 
 
+class Observer(Protocol):
+    """A passive watcher of a drive (the DSL diagnoser is one): it sees the same frames, odometry
+    and time as the navigator, after the navigator has decided, and never steers. Runs beside any
+    navigator in `sim.closed_loop.repeat` or beside the teleoperator in `sim.teach.teach`."""
+
+    def observe(self, frame: Frame) -> None: ...
+
+    def telemetry(self) -> dict[str, Any]:
+        """What it reports about the latest frame (flat, loggable)."""
+        ...
+
+    def finish(self) -> dict[str, Any]:
+        """Its outputs once the drive is over (e.g. the DSL map)."""
+        ...
+
+
 @dataclass
 class Telemetry:
     """What a navigator reports each step (flat, loggable)."""

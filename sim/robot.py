@@ -31,12 +31,21 @@ class CameraConfig:
     """Largest gain auto exposure may apply."""
     read_noise: float = 1.0
     """Sensor noise std (0-255 units) at gain 1 when auto exposure is on; it grows with the gain."""
+    near_m: float = 0.05
+    """Near clip plane (m). MuJoCo states its clip planes as fractions of the model's extent, so the
+    World converts: with MuJoCo's own setting the near plane lay 2.7 m ahead on the campus (the
+    ground up to 2.8 m ahead was never drawn) and 0.5 m in the lab."""
+    far_m: float = 500.0
+    """Far clip plane (m); the district's far corners are ~250 m away."""
 
     def __post_init__(self) -> None:
         if self.width < 16 or self.height < 16:
             raise ConfigError(f"camera width/height must be >= 16 px, got {self.width}x{self.height}")
         if not 10.0 <= self.fovy_deg <= 150.0:
             raise ConfigError(f"camera fovy_deg must be in [10, 150], got {self.fovy_deg}")
+        if not (0.0 < self.near_m < self.far_m):
+            raise ConfigError(f"camera near_m and far_m must satisfy 0 < near_m < far_m (m), got {self.near_m}, "
+                              f"{self.far_m}")
         if not (0.0 < self.ae_target < 255.0 and self.ae_max_gain >= 1.0 and self.read_noise >= 0.0):
             raise ConfigError("camera ae_target must be in (0, 255), ae_max_gain >= 1 and read_noise >= 0, got "
                               f"{self.ae_target}, {self.ae_max_gain}, {self.read_noise}")

@@ -7,15 +7,18 @@ are covered by views a few degrees apart.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
 
 from nav.errors import TeachMapError
 from nav.teachmap import TeachMap
-from nav.types import Command
+from nav.types import Command, Observer
 from scenes.route import Route
+from sim.closed_loop import observe_all
 from sim.progress import progress_bar
 from sim.teleop import PursuitConfig, PurePursuit
 from sim.world import World
@@ -31,6 +34,9 @@ class TeachConfig:
     control_hz: float = 20.0
     pursuit: PursuitConfig = field(default_factory=PursuitConfig)
     timeout_s: float = 600.0
+    observe_hz: float = 5.0
+    """Rate (Hz) at which observers, if any, are shown frames during the teach drive (a divisor of
+    `control_hz`; their renders draw sensor noise from a stream of their own)."""
 
 
 @dataclass
@@ -39,6 +45,11 @@ class TeachResult:
 
     teach_map: TeachMap
     wall_s: float = 0.0
+    observed: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    """Per observer, its telemetry at each frame it saw."""
+    observed_gt: list[tuple[float, float, float]] = field(default_factory=list)
+    """Ground-truth pose (x, y, yaw) at each of those frames, for the metrics."""
+    observer_outputs: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def path(self) -> Route:
@@ -58,9 +69,16 @@ def taught_path(teach_map: TeachMap) -> tuple[Route, tuple[np.ndarray, np.ndarra
     return path, (teach_map.extras["odo_s"], np.maximum.accumulate(s))
 
 
-def teach(world: World, extractor, config: TeachConfig = TeachConfig(), show_progress: bool = True) -> TeachResult:
-    """Drive the scene's route with the teleoperator and record keyframes with `extractor`'s features."""
+def teach(world: World, extractor, config: TeachConfig = TeachConfig(), show_progress: bool = True,
+          observers: Mapping[str, Observer] | None = None) -> TeachResult:
+    """Drive the scene's route with the teleoperator and record keyframes with `extractor`'s features.
+    `observers` (by name) are shown a frame every 1 / `config.observe_hz` s; they never steer."""
     route = world.scene.route
+    observers = dict(observers or {})
+    observed: dict[str, list[dict[str, Any]]] = {name: [] for name in observers}
+    observed_gt: list[tuple[float, float, float]] = []
+    every = max(1, round(config.control_hz / config.observe_hz))
+    step = 0
     pilot = PurePursuit(route, config.pursuit)
     dt = 1.0 / config.control_hz
     images, s_list, vel, kf_xy = [], [], [], []
@@ -85,6 +103,10 @@ def teach(world: World, extractor, config: TeachConfig = TeachConfig(), show_pro
                 vel.append((cmd.v, cmd.omega))
                 kf_xy.append((pose.x, pose.y, pose.yaw))
                 last_s, last_h = odo.distance, odo.heading
+            if observers and step % every == 0:
+                observe_all(observers, world.observe(for_observers=True), observed)
+                observed_gt.append((pose.x, pose.y, pose.yaw))
+            step += 1
             world.apply(cmd)
             world.advance(dt)
             bar.update(task, completed=min(goal, pilot.progress))
@@ -99,7 +121,8 @@ def teach(world: World, extractor, config: TeachConfig = TeachConfig(), show_pro
         route_length=L, closed=route.closed,
         extras={"keyframe_pose": kf, "gt_xy": gt, "odo_s": np.asarray(odo_s)},
         images=np.stack([cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in images]))
-    return TeachResult(teach_map)
+    return TeachResult(teach_map, observed=observed, observed_gt=observed_gt,
+                       observer_outputs={name: obs.finish() for name, obs in observers.items()})
 
 
 def _thin(xy: np.ndarray, min_step: float) -> np.ndarray:

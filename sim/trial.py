@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from nav.bearnav import BearNavConfig
 from nav.errors import TeachMapError
 from nav.ssm_nav import SSMNavConfig
 from nav.teachmap import TeachMap
+from nav.types import Observer
 from sim import metrics, report
 from sim.closed_loop import EpisodeLog, RepeatConfig, repeat
 from sim.navigators import make_navigator
@@ -64,20 +66,23 @@ def make_world(config: TrialConfig, seed_offset: int = 0, conditions: tuple[Pert
     return World(spec, camera=config.camera, seed=config.seed + seed_offset, perturbations=conditions)
 
 
-def run_teach(config: TrialConfig, extractor, show_progress: bool = True) -> TeachResult:
+def run_teach(config: TrialConfig, extractor, show_progress: bool = True,
+              observers: Mapping[str, Observer] | None = None) -> TeachResult:
+    """Teach in a fresh world under the teach conditions; `observers` watch the teach drive."""
     world = make_world(config, conditions=config.teach_conditions)
     try:
         t0 = time.perf_counter()
-        result = teach(world, extractor, config.teach, show_progress)
+        result = teach(world, extractor, config.teach, show_progress, observers)
         result.wall_s = time.perf_counter() - t0
         return result
     finally:
         world.close()
 
 
-def run_repeat(config: TrialConfig, extractor, teach_map: TeachMap,
-               show_progress: bool = True) -> tuple[EpisodeLog, dict[str, Any], float, World]:
-    """Repeat with the configured navigator; returns the log, the metrics summary, wall seconds and the world."""
+def run_repeat(config: TrialConfig, extractor, teach_map: TeachMap, show_progress: bool = True,
+               observers: Mapping[str, Observer] | None = None) -> tuple[EpisodeLog, dict[str, Any], float, World]:
+    """Repeat with the configured navigator (and `observers` watching); returns the log, the metrics
+    summary, wall seconds and the world."""
     world = make_world(config, seed_offset=1, conditions=config.repeat_conditions)
     if teach_map.intrinsics != world.intrinsics:
         raise TeachMapError(f"teach map camera {teach_map.intrinsics} differs from the trial camera "
@@ -86,7 +91,7 @@ def run_repeat(config: TrialConfig, extractor, teach_map: TeachMap,
     nav.start(teach_map)
     path, odo_to_path = taught_path(teach_map)
     t0 = time.perf_counter()
-    log = repeat(world, nav, path, config.repeat, show_progress)
+    log = repeat(world, nav, path, config.repeat, show_progress, observers)
     wall = time.perf_counter() - t0
     a = log.arrays()
     laps = metrics.lap_metrics(path, a["gt"][:, :2], a["progress"], config.repeat.laps if path.closed else 1,

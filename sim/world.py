@@ -30,6 +30,8 @@ class World:
         # one generator per perturbation, spawned from the seed: adding one leaves the others' draws alone
         self._prng = [np.random.default_rng([seed, 1000 + i]) for i in range(len(self.perturbations))]
         self._camera_rng = np.random.default_rng([seed, 999])  # sensor noise
+        # sensor noise of renders only observers see: they leave the navigator's noise draws alone
+        self._observer_rng = np.random.default_rng([seed, 998])
         self.camera = camera
         self.robot = robot or husky_like(camera)
         ow, oh = scene.offscreen
@@ -71,6 +73,9 @@ class World:
         self._act = [self.model.actuator(ident("actuator", a)).id for a in (sp.left_actuator, sp.right_actuator)]
         self._cam = self.model.camera(ident("camera", sp.camera)).id
         self.model.cam_fovy[self._cam] = camera.fovy_deg
+        # MuJoCo's clip planes are fractions of the model's extent: state them in metres
+        self.model.vis.map.znear = camera.near_m / self.model.stat.extent
+        self.model.vis.map.zfar = camera.far_m / self.model.stat.extent
         free = self.model.joint(free_joint.full_identifier)
         self._free_q, self._free_v = free.qposadr[0], free.dofadr[0]
         self.intrinsics = CameraIntrinsics(camera.width, camera.height, math.radians(camera.fovy_deg))
@@ -129,10 +134,11 @@ class World:
         mujoco.mj_step(self.model, self.data, nstep=max(1, round(dt / self.physics_dt)))
         self.odometry.update(*self._wheel_angles())
 
-    def render(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """RGB (HxWx3 uint8) and, if the camera has depth on, metric depth (HxW float32, m)."""
+    def render(self, for_observers: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        """RGB (HxWx3 uint8) and, if the camera has depth on, metric depth (HxW float32, m).
+        `for_observers`: a render no navigator sees, its sensor noise from a stream of its own."""
         self.renderer.update_scene(self.data, camera=self._cam)
-        rgb = self.camera.expose(self.renderer.render(), self._camera_rng)
+        rgb = self.camera.expose(self.renderer.render(), self._observer_rng if for_observers else self._camera_rng)
         depth = None
         if self.camera.depth:
             self.renderer.enable_depth_rendering()
@@ -141,10 +147,11 @@ class World:
             self.renderer.disable_depth_rendering()
         return rgb, depth
 
-    def observe(self) -> Frame:
+    def observe(self, for_observers: bool = False) -> Frame:
         """What the robot senses now: time, camera image(s), wheel odometry (after the perturbations'
-        camera effects)."""
-        rgb, depth = self.render()
+        camera effects). `for_observers`: a frame only observers see (see `render`); its odometry
+        increments run from the previous such frame."""
+        rgb, depth = self.render(for_observers)
         frame = Frame(self.t, rgb, depth, self.odometry.read())
         for p, rng in zip(self.perturbations, self._prng):
             frame = p.on_observe(frame, rng)

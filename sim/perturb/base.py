@@ -32,6 +32,17 @@ class Perturbation:
     def on_observe(self, frame: Frame, rng: np.random.Generator) -> Frame:
         return frame
 
+    def changed_rects(self, world: World) -> list[tuple[float, float, float, float]]:
+        """Ground truth, for the metrics only (never shown to nav/): floor-plan rectangles
+        (x0, y0, x1, y1), m, of what this perturbation changed the look of in `world` (after
+        on_reset). [] for perturbations that change no place (lighting, pushes, sensors)."""
+        return []
+
+
+def changed_rects(world: World) -> list[tuple[float, float, float, float]]:
+    """Every rectangle the world's perturbations changed (metrics only)."""
+    return [r for p in world.perturbations for r in p.changed_rects(world)]
+
 
 PERTURBATIONS: dict[str, type[Perturbation]] = {}
 """Perturbation classes by the name a scenario file uses (`type = "lighting"`)."""

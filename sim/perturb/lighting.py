@@ -112,6 +112,16 @@ class Lighting(Perturbation):
         for mat in root.find_all("material", exclude_attachments=True):
             if mat.emission:
                 mat.emission = float(mat.emission) * room  # the lamp panels glow only when on
+        # the sky follows the lighting (a daytime-blue sky over a dark scene turns everything into
+        # silhouettes): a builtin skybox's colours scale with the brightest of the room lights and
+        # the ambient left; a skybox from an image file is left as it is
+        sky = max(room, ambient / max(float(built.max()), 1e-9))
+        for tex in root.find_all("texture", exclude_attachments=True):
+            if tex.type == "skybox" and tex.builtin is not None and tex.builtin != "none":
+                for attr in ("rgb1", "rgb2"):
+                    v = getattr(tex, attr)
+                    if v is not None:
+                        setattr(tex, attr, list(np.asarray(v, float) * sky))
         stale = robot_root.find("light", TORCH_LIGHT)  # from an earlier world built on the same robot MJCF
         if stale is not None:
             stale.remove()
