@@ -17,6 +17,10 @@ from sim.perturb.base import Perturbation, _as_tuple, _number, _require, _state,
 POSTER_MODES = ("keep", "swap", "new")
 FLOORS = ("snow", "leaves")
 _HIDDEN_GROUP = 5  # the renderer draws geom groups 0-2 by default: group 5 is invisible
+MOVE_TRIES = 32
+"""Directions drawn for a moved prop before it is left in place (no free landing spot)."""
+ROUTE_CLEARANCE_M = 0.45
+"""A moved prop keeps this far (m) from the route: the robot's half-width (0.335 m) and a margin."""
 
 
 def floor_texture(kind: str, rng: np.random.Generator, size: int = 256) -> np.ndarray:
@@ -56,7 +60,10 @@ class DomainShift(Perturbation):
     kinds: tuple[str, ...] = ("table", "shelf", "cabinet", "crate")
     """Geom name prefixes of the props that `move`, `remove_fraction` and `recolour` act on."""
     move: float = 0.0
-    """Distance (m) each selected prop moves, in a random horizontal direction."""
+    """Distance (m) each selected prop moves, in a random horizontal direction in which it lands
+    clear of the walls, the other props and the route (ROUTE_CLEARANCE_M); a prop with no such
+    direction in MOVE_TRIES draws stays put. In the lab at 0.5 / 1 / 2 m, 15 / 10 / 4 of its 19 props
+    find room (seed 3)."""
     remove_fraction: float = 0.0
     """Fraction (0..1) of the selected props removed: invisible and without contact."""
     add: tuple[tuple[float, float], ...] = ()
@@ -155,11 +162,29 @@ class DomainShift(Perturbation):
         candidates = [i for i in static if name[i].startswith(self.kinds)
                       and m.geom_type[i] != mujoco.mjtGeom.mjGEOM_PLANE]
         props = [g for g in _props(m, d, candidates) if self._inside(m.geom_pos[g, :2].mean(axis=0), rects)]
+        changed: list[tuple[float, float, float, float]] = []  # footprints of what changes (ground truth)
         # one stream per kind of change: varying one field leaves the others' draws alone
         mrng, crng, rrng = self._rng(4), self._rng(6), self._rng(7)
+        if self.move > 0:
+            lo, hi = _boxes(m, d)
+            corridor = _corridor(world.scene.route)
         for g in props:
             a = mrng.uniform(-np.pi, np.pi)
-            m.geom_pos[g, :2] += self.move * np.array([np.cos(a), np.sin(a)])
+            if self.recolour > 0:
+                changed.append(_footprint(m, d, g))
+            if self.move > 0:
+                # a direction in which the prop lands clear of every other static geom (walls, other
+                # props) and of the route's corridor; none in MOVE_TRIES draws: it stays where it is
+                others = np.setdiff1d(static, g)
+                for _ in range(MOVE_TRIES):
+                    shift = self.move * np.array([np.cos(a), np.sin(a)])
+                    if not _blocked(lo[g].min(0), hi[g].max(0), shift, lo[others], hi[others], corridor):
+                        changed += [_footprint(m, d, g), _footprint(m, d, g, shift)]
+                        m.geom_pos[g, :2] += shift
+                        lo[g, :2] += shift
+                        hi[g, :2] += shift
+                        break
+                    a = mrng.uniform(-np.pi, np.pi)
         if self.move > 0:
             # the world body's collision tree was built around the compiled positions: without the
             # midphase, moved geoms collide where they are (costs microseconds in a room this size)
@@ -175,11 +200,14 @@ class DomainShift(Perturbation):
                     m.geom_rgba[i, :3] = (1 - self.recolour) * orig["geom_rgba"][i, :3] + self.recolour * colour
         for k in rrng.permutation(len(props))[:int(round(self.remove_fraction * len(props)))]:
             g = props[k]
+            changed.append(_footprint(m, d, g))
             m.geom_group[g] = _HIDDEN_GROUP
             m.geom_contype[g] = 0
             m.geom_conaffinity[g] = 0
 
         posters = [i for i in static if name[i].startswith("poster") and inside[i]]
+        if self.posters == "new" or (self.posters == "swap" and len(posters) >= 2):
+            changed += [_footprint(m, d, np.array([i])) for i in posters]
         if self.posters == "swap" and len(posters) >= 2:
             order = self._rng(5).permutation(posters)
             mats = m.geom_matid[order].copy()
@@ -188,18 +216,33 @@ class DomainShift(Perturbation):
             for i in posters:
                 m.geom_matid[i] = m.material(f"{name[i]}_{self._tag}").id
 
+        for i in range(m.ngeom):
+            if m.geom(i).name.startswith(f"added_{self._tag}_"):
+                changed.append(_footprint(m, d, np.array([i])))
         if self.floor is not None:
             mat = m.material(f"{self._tag}_floor").id
             if not self.regions:
                 for i in static:
                     if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_PLANE and not name[i].startswith(self._tag):
                         m.geom_matid[i] = mat
+                        (x, y), (hx, hy) = m.geom_pos[i, :2], m.geom_size[i, :2]
+                        changed.append((x - hx, y - hy, x + hx, y + hy))
+            changed += list(rects or [])
             for k, (x0, y0, x1, y1) in enumerate(rects or []):
                 i = m.geom(f"{self._tag}_floor{k}").id
                 m.geom_pos[i] = [(x0 + x1) / 2, (y0 + y1) / 2, 0.001]  # top 2 mm above the floor: no z-fighting
                 m.geom_size[i, :2] = [(x1 - x0) / 2, (y1 - y0) / 2]
                 m.geom_group[i] = 0
+        if rects is not None and changed:
+            changed = list(rects)  # a shifted region counts whole: the truth is per region, not per prop
+        st["changed"] = [tuple(float(v) for v in r) for r in changed]
         mujoco.mj_forward(m, d)
+
+    def changed_rects(self, world) -> list[tuple[float, float, float, float]]:
+        """The selected regions' rectangles when anything in them changed; for a whole-scene shift,
+        the footprint of every prop moved (before and after), removed or recoloured, every poster
+        changed, every box added and the floor planes re-covered. Ground truth: metrics only."""
+        return list(_state(world, self).get("changed", []))
 
     def _rects(self, world) -> list[tuple[float, float, float, float]] | None:
         """The selected regions' rectangles, or None for the whole scene."""
@@ -216,13 +259,55 @@ class DomainShift(Perturbation):
         return rects is None or any(x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1 for x0, y0, x1, y1 in rects)
 
 
+def _footprint(model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray,
+               shift: np.ndarray | None = None) -> tuple[float, float, float, float]:
+    """World-axis floor rectangle (x0, y0, x1, y1), m, covering the geoms, moved by `shift` (x, y)."""
+    ext = np.abs(data.geom_xmat[geoms].reshape(-1, 3, 3)) @ model.geom_size[geoms][..., None]
+    lo = (data.geom_xpos[geoms, :2] - ext[:, :2, 0]).min(axis=0)
+    hi = (data.geom_xpos[geoms, :2] + ext[:, :2, 0]).max(axis=0)
+    if shift is not None:
+        lo, hi = lo + shift, hi + shift
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def _boxes(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    """Every geom's world-axis bounding box (ngeom, 3) low and high corners, m; planes get none
+    (an empty box), invisible and contact-free geoms neither."""
+    lo, hi = np.full((model.ngeom, 3), np.inf), np.full((model.ngeom, 3), -np.inf)
+    for i in range(model.ngeom):
+        if model.geom_type[i] == mujoco.mjtGeom.mjGEOM_PLANE or model.geom_group[i] == _HIDDEN_GROUP:
+            continue
+        ext = np.abs(data.geom_xmat[i].reshape(3, 3)) @ model.geom_size[i]
+        lo[i], hi[i] = data.geom_xpos[i] - ext, data.geom_xpos[i] + ext
+    return lo, hi
+
+
+def _corridor(route) -> np.ndarray:
+    """Points every 0.1 m along the route, for the clearance check of moved props."""
+    return route.point_at(np.arange(0.0, route.length, 0.1))
+
+
+def _blocked(lo: np.ndarray, hi: np.ndarray, shift: np.ndarray, others_lo: np.ndarray, others_hi: np.ndarray,
+             corridor: np.ndarray) -> bool:
+    """Whether the box (lo, hi) moved by `shift` (x, y) lands within ROUTE_CLEARANCE_M of a corridor
+    point, or sweeps through another box (by more than 1 cm) on its way: the swept box, so that
+    a prop cannot jump through a wall."""
+    a_lo, a_hi = lo.copy(), hi.copy()
+    a_lo[:2] += shift
+    a_hi[:2] += shift
+    s_lo, s_hi = np.minimum(lo, a_lo), np.maximum(hi, a_hi)
+    if np.all((s_lo + 0.01 < others_hi) & (others_lo + 0.01 < s_hi), axis=1).any():
+        return True
+    near = np.all((corridor > a_lo[:2] - ROUTE_CLEARANCE_M) & (corridor < a_hi[:2] + ROUTE_CLEARANCE_M), axis=1)
+    return bool(near.any())
+
+
 def _props(model: mujoco.MjModel, data: mujoco.MjData, geoms: list[int]) -> list[np.ndarray]:
     """Group static geoms into props: geoms of one kind (name before the last '_') whose horizontal
     footprints (world-axis bounding boxes) touch within 1 cm are one prop."""
-    lo, hi = {}, {}
-    for i in geoms:
-        ext = np.abs(data.geom_xmat[i].reshape(3, 3)) @ model.geom_size[i]
-        lo[i], hi[i] = data.geom_xpos[i, :2] - ext[:2] - 0.01, data.geom_xpos[i, :2] + ext[:2] + 0.01
+    box_lo, box_hi = _boxes(model, data)
+    lo = {i: box_lo[i, :2] - 0.01 for i in geoms}
+    hi = {i: box_hi[i, :2] + 0.01 for i in geoms}
     parent = {i: i for i in geoms}
 
     def root(i: int) -> int:

@@ -184,6 +184,34 @@ def test_moved_props_keep_their_shape_move_the_stated_distance_and_collide_there
     assert not robot_collides(shifted, Pose2D(0.0, -3.25, 0.0))  # and not everywhere: the route's start is free
 
 
+def test_moved_props_land_inside_the_lab_clear_of_the_walls_and_the_route():
+    plain, shifted = _world(), _world(DomainShift(move=1.0, seed=3))
+    m, ms = plain.model, shifted.model
+    moved = np.flatnonzero(np.linalg.norm(ms.geom_pos - m.geom_pos, axis=1) > 1e-9)
+    assert len(moved) >= 10  # measured: 14 geoms (10 props) of the lab's props find a free spot 1 m away
+    half = 7.01, 5.01  # the lab's inner walls (14 m x 10 m), and the overlap check's 1 cm
+    route = shifted.scene.route.point_at(np.arange(0.0, shifted.scene.route.length, 0.05))
+    for i in moved:
+        ext = np.abs(shifted.data.geom_xmat[i].reshape(3, 3)) @ ms.geom_size[i]
+        lo, hi = ms.geom_pos[i, :2] - ext[:2], ms.geom_pos[i, :2] + ext[:2]
+        assert np.all(np.abs(lo) <= half) and np.all(np.abs(hi) <= half), m.geom(i).name
+        gap = np.maximum(np.maximum(lo - route, route - hi), 0.0)
+        assert np.linalg.norm(gap, axis=1).min() >= 0.335, m.geom(i).name  # the robot's half-width
+    # the robot still drives the route: nothing landed on it
+    assert not any(robot_collides(shifted, Pose2D(*map(float, p), 0.0)) for p in route[::20])
+
+
+def test_changed_rects_are_the_shifted_regions_or_the_changed_footprints():
+    lab = scenes.build("lab")
+    world = _world(DomainShift(regions=("east",), floor="snow"))
+    assert world.perturbations[0].changed_rects(world) == [tuple(map(float, lab.regions["east"]))]
+    assert _world(DomainShift(regions=("east",))).perturbations[0].changed_rects(world) == []  # changes nothing
+    added = _world(DomainShift(add=((1.5, -2.0),), add_size=0.5))
+    (x0, y0, x1, y1), = added.perturbations[0].changed_rects(added)
+    assert x0 <= 1.5 <= x1 and y0 <= -2.0 <= y1 and 0.5 <= x1 - x0 <= 0.71  # the box's footprint, yaw drawn
+    assert DomainShift().changed_rects(world) == []  # a perturbation of another world knows nothing of this one
+
+
 def test_added_box_is_seen_and_blocks_the_robot():
     cam = CameraConfig(width=64, height=48, depth=True)
     world = _world(DomainShift(add=((1.5, -3.25),), add_size=0.5), camera=cam, variant="short")
