@@ -2,8 +2,9 @@
 
 Held-out recall@1 (a query is correct if its cosine top-1 database view lies within 0.5 m) and the
 stage-II offset error of SSM-VPR spatial matching against the known image shift of a turn
-(u' = fx tan(atan(u / fx) + dyaw)), on rooms from `models.training_views.render_eval_room`; and
-forward / `FeatureExtractor` call times per image.
+(u' = fx tan(atan(u / fx) + dyaw)), on held-out rooms rendered by `sim.training_views.render_eval_room`
+and handed over as arrays (`models.training_views.HeldOut`; `tnr eval features` runs it for a
+weight file); and forward / `FeatureExtractor` call times per image.
 """
 from __future__ import annotations
 
@@ -13,15 +14,17 @@ import numpy as np
 import torch
 
 from models.features import FeatureExtractor, global_descriptor
-from models.training_views import CAMERA, fx_px
+from models.training_views import HeldOut, fx_px
 from models.vgg import VGG16Features
+from nav.types import CameraIntrinsics
 from nav.vpr import VPRConfig, normalise_spatial, spatial_match
 
 
-def rotation_shift_px(dyaw: float, width: int, fovy_deg: float, height: int) -> float:
-    """Mean horizontal image shift (px, + = content moves right) over the columns of a `width` px
-    camera turned left by dyaw about its centre: u' = fx tan(atan(u / fx) + dyaw)."""
-    f = fx_px(height, fovy_deg)
+def rotation_shift_px(dyaw: float, camera: CameraIntrinsics) -> float:
+    """Mean horizontal image shift (px, + = content moves right) over the columns of `camera`
+    turned left by dyaw (rad) about its centre: u' = fx tan(atan(u / fx) + dyaw)."""
+    f = fx_px(camera.height, camera.fovy)
+    width = camera.width
     u = np.arange(width) + 0.5 - width / 2.0
     return float(np.mean(f * np.tan(np.arctan(u / f) + dyaw) - u))
 
@@ -32,12 +35,14 @@ def recall_at_1(db_g: np.ndarray, db_xy: np.ndarray, q_g: np.ndarray, q_xy: np.n
     return float(np.mean(np.linalg.norm(db_xy[top] - q_xy, axis=1) <= radius))
 
 
-def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_size: tuple[int, int],
+def held_out_eval(net: VGG16Features, held_out: HeldOut, input_size: tuple[int, int],
                   poolings: tuple[str, ...]) -> dict:
     """Mean per-room recall@1 of `net` for each global pooling (and, for the first pooling, of the
     dark and very-dark queries), and the stage-II offset error (camera px) of SSM-VPR spatial
     matching between each database view and its turned copy."""
-    ext = FeatureExtractor(net, input_size, poolings[0], (CAMERA.width, CAMERA.height))
+    camera = held_out.camera
+    rooms = held_out.rooms
+    ext = FeatureExtractor(net, input_size, poolings[0], (camera.width, camera.height))
     recall: dict[str, list[float]] = {p: [] for p in poolings}
     hard: dict[str, list[float]] = {p: [] for p in poolings}
     dark: dict[str, list[float]] = {k: [] for k in ("dark", "very_dark")}
@@ -64,7 +69,7 @@ def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_
         _, H, W = c4["db"].shape[1:]
         for k, dyaw in enumerate(r["rot_dyaw"]):
             m = spatial_match(normalise_spatial(c4["rot"][k]), normalise_spatial(c4["db"][k]), H, W, VPRConfig())
-            true = rotation_shift_px(float(dyaw), CAMERA.width, CAMERA.fovy_deg, CAMERA.height)
+            true = rotation_shift_px(float(dyaw), camera)
             errors.append(abs(m.offset_cells * ext.stride - true))
     e = np.asarray(errors)
     return {"recall_at_1": {p: round(float(np.mean(v)), 4) for p, v in recall.items()},
@@ -77,8 +82,9 @@ def held_out_eval(net: VGG16Features, rooms: list[dict[str, np.ndarray]], input_
 # --- benchmark -------------------------------------------------------------------------------
 def benchmark(widths_options: tuple[tuple[int, ...], ...] = ((16, 32, 64, 128, 128), (32, 64, 128, 256, 256)),
               sizes: tuple[tuple[int, int], ...] = ((160, 120), (224, 168)), threads: tuple[int, ...] = (1, 2),
-              repeats: int = 15) -> list[dict]:
-    """Forward time (ms per image, batch 1, channels_last, median and min of `repeats`) per option."""
+              repeats: int = 15, camera_width: int = 320) -> list[dict]:
+    """Forward time (ms per image, batch 1, channels_last, median and min of `repeats`) per option,
+    and the conv4_2 stride in pixels of a `camera_width` px camera."""
     rows = []
     before = torch.get_num_threads()
     for t in threads:
@@ -96,7 +102,7 @@ def benchmark(widths_options: tuple[tuple[int, ...], ...] = ((16, 32, 64, 128, 1
                             ts.append(1000 * (time.perf_counter() - t0))
                 rows.append({"threads": t, "widths": list(widths), "input_size": [w, h], "median_ms": float(np.median(ts)),
                              "min_ms": float(np.min(ts)), "conv4_2": list(c4.shape[1:]),
-                             "stride_px_at_320": CAMERA.width / c4.shape[3]})
+                             "stride_px_at_320": camera_width / c4.shape[3]})
     torch.set_num_threads(before)
     return rows
 
@@ -130,30 +136,9 @@ def print_benchmark(rows: list[dict]) -> None:
     Console(width=110).print(table)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`python -m models.feature_eval [--weights PATH]`: the held-out evaluation of `tnr train
-    features` (same rooms, same protocol) for a weight file, e.g. an earlier commit's, printed as JSON."""
-    import argparse
-    import json
-
-    from models.features import WEIGHTS_DIR, load_checkpoint, read_manifest
-    from models.train_features import Args
-    from models.training_views import render_eval_room
-    from scenes.rooms import HELDOUT_SEEDS
-
-    d = Args()
-    p = argparse.ArgumentParser(prog="python -m models.feature_eval", description=main.__doc__.splitlines()[0])
-    p.add_argument("--weights", type=str, default=str(WEIGHTS_DIR / read_manifest()["file"]))
-    p.add_argument("--eval-rooms", type=int, default=d.eval_rooms)
-    a = p.parse_args(argv)
-    torch.set_num_threads(2)
-    ext = load_checkpoint(a.weights, d.input_size, d.pooling)
-    rooms = [render_eval_room(HELDOUT_SEEDS[0] + i, d) for i in range(a.eval_rooms)]
-    print(json.dumps(held_out_eval(ext.net, rooms, d.input_size, (d.pooling,)), indent=2))
-    return 0
-
-
 if __name__ == "__main__":
     import sys
 
-    sys.exit(main())
+    print("the held-out rooms are rendered in sim/: run `tnr eval features [--weights FILE] [--eval-rooms N]`",
+          file=sys.stderr)
+    sys.exit(2)

@@ -184,8 +184,8 @@ class FeatureExtractor:
 
 def _read_weights(path: Path) -> Any:
     if not path.is_file():
-        raise WeightsError(f"weight file {path} does not exist. Fix: run `tnr train features` (or "
-                           f"`python -m models.train_features`) to make it, or pass the path of an existing file")
+        raise WeightsError(f"weight file {path} does not exist. Fix: run `tnr train features` to make "
+                           f"it, or pass the path of an existing file")
     try:
         data = path.read_bytes()
         return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)

@@ -1,4 +1,4 @@
-"""Train the shipped place-recognition features on rendered rooms (`python -m models.train_features`).
+"""Train the shipped place-recognition features on rendered rooms (`tnr train features`).
 
 No pretrained weights can be downloaded here (FINDINGS.md), so the VGG16-style network of
 SSM-Nav Sec. III-A is trained in-project, self-supervised by ground-truth place:
@@ -15,8 +15,9 @@ SSM-Nav Sec. III-A is trained in-project, self-supervised by ground-truth place:
     match the (bilinearly weighted) shifted location of the other.
 At the end it measures held-out recall@1 on rooms never trained on (database under the built
 lighting, queries dimmed to 0.4) for the trained and the untrained network, and writes the
-weights and models/weights/manifest.json. The views are rendered by `models.training_views`;
-the held-out evaluation and the speed benchmark are `models.feature_eval`.
+weights and models/weights/manifest.json. The views are rendered by `sim.training_views` (the
+command lives there) and arrive here as arrays (`models.training_views.Views`, `HeldOut`); the
+held-out evaluation and the speed benchmark are `models.feature_eval`.
 """
 from __future__ import annotations
 
@@ -26,20 +27,16 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-import sim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-from models.feature_eval import (
-    benchmark,
-    extractor_call_ms,
-    held_out_eval,
-    print_benchmark,
-)
+from models.feature_eval import extractor_call_ms, held_out_eval
 from models.features import (
     DEFAULT_NAME,
     MANIFEST,
@@ -51,16 +48,11 @@ from models.features import (
     normalise,
     to_tensor,
 )
-from models.training_views import (
-    CAMERA,
-    Views,
-    fx_px,
-    render_eval_room,
-    render_training_set,
-)
+from models.training_views import HeldOut, Views, fx_px
 from models.vgg import VGG16Features
-from scenes.rooms import HELDOUT_SEEDS, TRAIN_SEEDS
-from sim.progress import progress_bar
+
+Progress = Callable[[int, int, str], None]
+"""Told (steps done, steps planned, a one-line status) after each training step."""
 
 
 @dataclass(frozen=True)
@@ -68,7 +60,7 @@ class Args:
     """Hyperparameters of one training run; the defaults make the shipped weights."""
 
     rooms: int = 48
-    """Training rooms (seeds TRAIN_SEEDS[0 .. rooms-1], offset by `seed`)."""
+    """Training rooms (`scenes.rooms` seeds TRAIN_SEEDS[0 .. rooms-1], offset by `seed * rooms`)."""
     views_per_room: int = 56
     """Places sampled along each room's route; each gives two renders (other yaw, other lighting)."""
     epochs: int = 5
@@ -144,11 +136,12 @@ def global_loss(g: torch.Tensor, pos: torch.Tensor, ignore: torch.Tensor, tau: f
     return per_anchor.mean()
 
 
-def shift_targets(dyaw: float, h: int, w: int, input_size: tuple[int, int], fovy_deg: float) -> np.ndarray:
+def shift_targets(dyaw: float, h: int, w: int, input_size: tuple[int, int], fovy: float) -> np.ndarray:
     """(h*w, h*w) bilinear target weights: row i = where conv4_2 location i of a view appears in the
-    same view turned left by dyaw (rad); all-zero rows for locations that leave the image."""
+    same view turned left by dyaw (rad) by a camera of vertical field of view `fovy` (rad); all-zero
+    rows for locations that leave the image."""
     wi, hi = input_size
-    f = fx_px(hi, fovy_deg)
+    f = fx_px(hi, fovy)
     col, row = np.meshgrid(np.arange(w), np.arange(h))
     u = (col + 0.5) * NETWORK_STRIDE - wi / 2.0  # px right of the optical axis
     v = (row + 0.5) * NETWORK_STRIDE - hi / 2.0  # px below it
@@ -201,9 +194,9 @@ def batches(views: Views, args: Args, rng: np.random.Generator) -> list[np.ndarr
             for i in range(0, len(order), args.batch_rooms)]
 
 
-def train(net: VGG16Features, views: Views, args: Args) -> dict:
+def train(net: VGG16Features, views: Views, args: Args, progress: Progress | None = None) -> dict:
     """Train in place; returns loss statistics. Seeded: batches from a numpy Generator, augmentation
-    from a torch Generator, both from args.seed."""
+    from a torch Generator, both from args.seed. `progress` hears of every step."""
     rng = np.random.default_rng([args.seed, 7])
     gen = torch.Generator().manual_seed(args.seed)
     net.train().to(memory_format=torch.channels_last)
@@ -217,39 +210,39 @@ def train(net: VGG16Features, views: Views, args: Args) -> dict:
     with torch.no_grad():
         probe = net(torch.zeros(1, 3, args.input_size[1], args.input_size[0]))[0]
     h, w = probe.shape[2:]
-    with progress_bar() as bar:
-        task = bar.add_task("train", total=total)
-        for epoch in range(args.epochs):
-            for idx in batches(views, args, rng):
-                x = torch.cat([to_tensor(views.a[idx]), to_tensor(views.b[idx])])
-                x = normalise(augment(x, gen)).contiguous(memory_format=torch.channels_last)
-                c4, c5 = net(x)
-                n = len(idx)
-                g = global_descriptor(c5, args.pooling)
-                pos, ignore = place_masks(np.concatenate([views.xy[idx]] * 2),
-                                          np.concatenate([views.yaw[idx], views.yaw[idx] + views.dyaw[idx]]),
-                                          np.concatenate([views.room[idx]] * 2))
-                lg = global_loss(g, pos, ignore, args.tau_global)
-                t_ab = torch.from_numpy(np.stack([shift_targets(views.dyaw[i], h, w, args.input_size, CAMERA.fovy_deg)
-                                                  for i in idx]))
-                t_ba = torch.from_numpy(np.stack([shift_targets(-views.dyaw[i], h, w, args.input_size, CAMERA.fovy_deg)
-                                                  for i in idx]))
-                ld = 0.5 * (dense_loss(c4[:n], c4[n:], t_ab, args.tau_dense) + dense_loss(c4[n:], c4[:n], t_ba, args.tau_dense))
-                loss = lg + args.dense_weight * ld
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-                step += 1
-                hist.append((float(lg.detach()), float(ld.detach())))
-                bar.update(task, advance=1, description=f"train e{epoch + 1} global {lg:.3f} dense {ld:.3f}")
-                if time.perf_counter() - t0 > 60.0 * args.max_train_minutes:
-                    stopped = True
-                    break
-            if stopped:
-                print(f"WARNING: training stopped by max_train_minutes={args.max_train_minutes} at step {step}/{total}; "
-                      "this run is not reproducible step for step")
+    fovy = views.camera.fovy
+    for epoch in range(args.epochs):
+        for idx in batches(views, args, rng):
+            x = torch.cat([to_tensor(views.a[idx]), to_tensor(views.b[idx])])
+            x = normalise(augment(x, gen)).contiguous(memory_format=torch.channels_last)
+            c4, c5 = net(x)
+            n = len(idx)
+            g = global_descriptor(c5, args.pooling)
+            pos, ignore = place_masks(np.concatenate([views.xy[idx]] * 2),
+                                      np.concatenate([views.yaw[idx], views.yaw[idx] + views.dyaw[idx]]),
+                                      np.concatenate([views.room[idx]] * 2))
+            lg = global_loss(g, pos, ignore, args.tau_global)
+            t_ab = torch.from_numpy(np.stack([shift_targets(views.dyaw[i], h, w, args.input_size, fovy)
+                                              for i in idx]))
+            t_ba = torch.from_numpy(np.stack([shift_targets(-views.dyaw[i], h, w, args.input_size, fovy)
+                                              for i in idx]))
+            ld = 0.5 * (dense_loss(c4[:n], c4[n:], t_ab, args.tau_dense) + dense_loss(c4[n:], c4[:n], t_ba, args.tau_dense))
+            loss = lg + args.dense_weight * ld
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            hist.append((float(lg.detach()), float(ld.detach())))
+            if progress is not None:
+                progress(step, total, f"train e{epoch + 1} global {lg:.3f} dense {ld:.3f}")
+            if time.perf_counter() - t0 > 60.0 * args.max_train_minutes:
+                stopped = True
                 break
+        if stopped:
+            print(f"WARNING: training stopped by max_train_minutes={args.max_train_minutes} at step {step}/{total}; "
+                  "this run is not reproducible step for step")
+            break
     net.eval()
     tail = np.asarray(hist[-max(1, per_epoch):])
     return {"steps": step, "planned_steps": total, "stopped_by_time_budget": stopped,
@@ -259,8 +252,9 @@ def train(net: VGG16Features, views: Views, args: Args) -> dict:
 
 
 def parse(argv: list[str] | None) -> Args:
+    """`Args` from the command line of `tnr train features` (unknown options are an error)."""
     d = Args()
-    p = argparse.ArgumentParser(prog="python -m models.train_features", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="tnr train features", description=__doc__.splitlines()[0])
     p.add_argument("--rooms", type=int, default=d.rooms)
     p.add_argument("--views-per-room", type=int, default=d.views_per_room)
     p.add_argument("--epochs", type=int, default=d.epochs)
@@ -284,25 +278,17 @@ def parse(argv: list[str] | None) -> Args:
 POOLINGS = ("grid2x2", "gem", "avg", "max", "grid2x3", "grid1x3")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
-    torch.set_num_threads(2)
-    t_start = time.perf_counter()
-    bench = benchmark(repeats=10 if not args.bench else 20)
-    print_benchmark(bench)
-    if args.bench:
-        return 0
+def run(args: Args, views: Views, held_out: HeldOut, *, bench: list[dict], camera: dict[str, Any],
+        render_seconds: float, command: str, t_start: float, progress: Progress | None = None) -> dict:
+    """Train a fresh network (torch seeded by args.seed) on `views`, evaluate it and the untrained one
+    on `held_out`, and write `args.out`/vgg16_tnr.pt and its manifest (naming `command`, `camera`
+    (the renders' camera settings), the speed `bench`mark and the timings). Returns the manifest."""
     torch.manual_seed(args.seed)
     net = VGG16Features(args.widths)
-    t = time.perf_counter()
-    views = render_training_set(args)
-    t_render = time.perf_counter() - t
-    eval_seeds = [HELDOUT_SEEDS[0] + i for i in range(args.eval_rooms)]
-    eval_data = [render_eval_room(s, args) for s in eval_seeds]
-    untrained = held_out_eval(net, eval_data, args.input_size, POOLINGS)
-    print(f"rendered {len(views.room)} places x 2 in {t_render:.0f} s; untrained: {untrained}")
-    stats = train(net, views, args)
-    trained = held_out_eval(net, eval_data, args.input_size, POOLINGS)
+    untrained = held_out_eval(net, held_out, args.input_size, POOLINGS)
+    print(f"rendered {len(views.room)} places x 2 in {render_seconds:.0f} s; untrained: {untrained}")
+    stats = train(net, views, args, progress)
+    trained = held_out_eval(net, held_out, args.input_size, POOLINGS)
     print(f"held-out recall@1 (queries dimmed to 0.4): trained {trained['recall_at_1'][args.pooling]:.3f}, "
           f"untrained {untrained['recall_at_1'][args.pooling]:.3f} ({args.pooling}); stage-II offset error "
           f"trained {trained['stage2_offset_error_px']}, untrained {untrained['stage2_offset_error_px']}")
@@ -320,15 +306,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"FeatureExtractor call (resize + normalise + network + pooling), ms per image: {call_ms}")
     manifest = {
         "name": DEFAULT_NAME, "file": path.name, "sha256": file_sha256(path), "size_bytes": path.stat().st_size,
-        "command": "python -m models.train_features" + (" " + " ".join(argv if argv is not None else sys.argv[1:])).rstrip(),
+        "command": command,
         "seed": args.seed, "widths": list(args.widths), "input_size": list(args.input_size), "pooling": args.pooling,
         "normalisation": "imagenet", "descriptor_dim": ext.descriptor_dim, "spatial_shape": list(ext.spatial_shape),
-        "stride_px_at_320": ext.stride, "camera": asdict(CAMERA),
+        "stride_px_at_320": ext.stride, "camera": camera,
         "args": {k: (_portable(v) if isinstance(v, Path) else v) for k, v in asdict(args).items()},
         "extractor_call_ms": call_ms,
-        "train_rooms": [TRAIN_SEEDS[0] + args.seed * args.rooms, TRAIN_SEEDS[0] + args.seed * args.rooms + args.rooms - 1],
-        "train": {**stats, "render_seconds": round(t_render, 1), "places": len(views.room)},
-        "held_out": {"seeds": eval_seeds, "protocol": " ".join(render_eval_room.__doc__.split()) + " Correct if the "
+        "train_rooms": [views.seeds[0], views.seeds[-1]] if views.seeds else [],
+        "train": {**stats, "render_seconds": round(render_seconds, 1), "places": len(views.room)},
+        "held_out": {"seeds": list(held_out.seeds), "protocol": held_out.protocol + " Correct if the "
                      "top-1 database view is within 0.5 m of the query; stage II: database view vs the same view turned "
                      "by U(-8, 8) deg about the camera, dimmed, offset error in 320 px camera pixels",
                      "recall_at_1": trained["recall_at_1"][args.pooling],
@@ -351,8 +337,9 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     print(f"wrote {path} ({manifest['size_bytes'] / 1e6:.1f} MB) and {args.out / MANIFEST} in "
           f"{manifest['total_seconds']:.0f} s")
-    return 0
+    return manifest
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    print("the training views are rendered in sim/: run `tnr train features [options]`", file=sys.stderr)
+    sys.exit(2)

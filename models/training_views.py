@@ -1,145 +1,30 @@
-"""Training and evaluation views rendered in procedurally varied rooms (`scenes.rooms.random_room`).
+"""The arrays the place-recognition features are trained and evaluated on (no rendering here).
 
-Training places lie along each room's route with lateral and yaw jitter, each rendered twice from
-the same camera position: the second turned by a known yaw and under other lighting
-(`Lights.randomise`). Held-out rooms give a database under the built lighting and dimmed, turned
-and hard queries (`render_eval_room`). Used by `models.train_features` and `models.feature_eval`.
+`sim.training_views` renders them in procedurally varied rooms and hands them over:
+`Views` (training places, each seen twice: the second view turned by a known yaw about the camera
+and under other lighting) and `HeldOut` (rooms never trained on: a database and its queries).
+`models.train_features` and `models.feature_eval` take these and never see a simulator.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import numpy as np
 
-import sim  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-import mujoco
-from models.features import resize
-from nav.types import Pose2D
-from scenes.rooms import TRAIN_SEEDS, random_room
-from sim.progress import progress_bar
-from sim.perturb import TORCH_LIGHT, Lighting, Perturbation
-from sim.robot import CameraConfig
-from sim.world import World
+from nav.types import CameraIntrinsics
 
-if TYPE_CHECKING:
-    from models.train_features import Args
-
-CAMERA = CameraConfig(width=320, height=240, fovy_deg=45.0)
+HELD_OUT_KEYS = ("db", "q", "db_xy", "q_xy", "rot", "rot_dyaw", "hard", "dark", "very_dark", "dark_xy")
+"""What each held-out room holds: images "db", "q", "rot", "hard", "dark", "very_dark" (P, H, W, 3)
+uint8; places "db_xy", "q_xy", "dark_xy" (P, 2) m (world frame); "rot_dyaw" (P,) rad, the yaw of
+"rot" against "db" (turned left about the camera)."""
 
 
-# --- lighting and sensor -------------------------------------------------------------------
-SENSOR_INPUT_WIDTH = 160
-"""Width (px) the navigation camera renders at; its read noise is stated at that resolution."""
-P_DARK, P_VERY_DARK = 0.3, 0.15
-"""Share of training renders under the dark regime (one light source left) and the very-dark one
-(room lights all but off, the robot's torch on): the lighting of SSM-Nav Table I."""
+def fx_px(height: int, fovy: float) -> float:
+    """Focal length (px) of a pinhole camera `height` px tall with vertical field of view `fovy` (rad)."""
+    return height / (2.0 * math.tan(fovy / 2.0))
 
 
-class _Torch(Perturbation):
-    """Mounts the robot torch of `sim.perturb.Lighting` (off until a very-dark render turns it on)."""
-
-    def on_build(self, root, robot_root, rng) -> None:
-        Lighting(level="very-dark").mount_torch(robot_root)
-
-
-def sensor(render_width: int) -> CameraConfig:
-    """The navigation camera's sensor model (auto exposure, gain-scaled read noise) for renders
-    `render_width` px wide: the noise std is scaled so that after the area resize to the network's
-    input it is the camera's (2 x 2 averaging of independent noise halves its std)."""
-    nav = CameraConfig(auto_exposure=True)
-    return replace(nav, width=render_width, height=render_width * 3 // 4,
-                   read_noise=nav.read_noise * render_width / SENSOR_INPUT_WIDTH)
-
-
-@dataclass
-class Lights:
-    """The lights of a compiled world as built, to vary and restore at runtime (no recompile)."""
-
-    diffuse: np.ndarray
-    ambient: np.ndarray
-    active: np.ndarray
-    headlight: np.ndarray
-    emission: np.ndarray
-    torch: int | None  # light id of the robot torch, if mounted
-
-    @classmethod
-    def of(cls, world: World) -> Lights:
-        m = world.model
-        tid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, TORCH_LIGHT)
-        active = m.light_active.copy()
-        if tid >= 0:
-            active[tid] = False  # the torch shines only in very-dark renders
-        return cls(m.light_diffuse.copy(), m.light_ambient.copy(), active, m.vis.headlight.ambient.copy(),
-                   m.mat_emission.copy(), tid if tid >= 0 else None)
-
-    def apply(self, world: World, scale: np.ndarray | float = 1.0, on: np.ndarray | None = None,
-              tint: np.ndarray | None = None, headlight_scale: float = 1.0, emission_scale: float = 1.0,
-              torch: float = 0.0) -> None:
-        """Lights at `scale` x (per light) their built intensity, `tint` per light and channel, `on`
-        mask; lamp panels glowing at `emission_scale`; the torch (if mounted) at intensity `torch` (0: off)."""
-        m = world.model
-        n = len(self.diffuse)
-        k = np.broadcast_to(np.asarray(scale, dtype=float), (n,))[:, None] * (1.0 if tint is None else tint)
-        m.light_diffuse[:] = self.diffuse * k
-        m.light_ambient[:] = self.ambient * k
-        m.light_active[:] = self.active if on is None else (self.active & on)
-        m.vis.headlight.ambient[:] = self.headlight * headlight_scale
-        m.mat_emission[:] = self.emission * emission_scale
-        if self.torch is not None:
-            m.light_active[self.torch] = torch > 0
-            m.light_diffuse[self.torch] = self.diffuse[self.torch] * torch
-            m.light_ambient[self.torch] = 0.0
-
-    def randomise(self, world: World, rng: np.random.Generator) -> str:
-        """Training lighting, one of three regimes; returns its name.
-        - "bright" (p 0.55): overall x0.3-1.5, each light x0.8-1.25, each off with p 0.25 (one
-          stays on), a +-20 % colour tint per light;
-        - "dark" (p 0.3): one light source left, at x0.15-0.8, the rest off, lamp panels dark, the
-          headlight's ambient x0.05-0.4 (SSM-Nav's dark lab, lit through a doorway);
-        - "very-dark" (p 0.15): every light at x0-0.05, ambient x0.02-0.1, the torch on at 0.5-1.0."""
-        n = len(self.diffuse)
-        room = np.ones(n, bool)
-        if self.torch is not None:
-            room[self.torch] = False
-        lit = np.flatnonzero(room & self.active)
-        u = rng.random()
-        if u < 1.0 - P_DARK - P_VERY_DARK or len(lit) == 0:
-            scale = rng.uniform(0.3, 1.5) * rng.uniform(0.8, 1.25, size=n)
-            on = rng.random(n) > 0.25
-            if len(lit) and not on[lit].any():
-                on[rng.choice(lit)] = True
-            self.apply(world, scale, on, 1.0 + rng.uniform(-0.2, 0.2, size=(n, 3)), float(rng.uniform(0.3, 1.5)))
-            return "bright"
-        if u < 1.0 - P_VERY_DARK:
-            on = np.zeros(n, bool)
-            on[rng.choice(lit)] = True
-            self.apply(world, rng.uniform(0.15, 0.8), on, 1.0 + rng.uniform(-0.2, 0.2, size=(n, 3)),
-                       float(rng.uniform(0.05, 0.4)), emission_scale=0.0)
-            return "dark"
-        self.apply(world, rng.uniform(0.0, 0.05, size=n), None, None, float(rng.uniform(0.02, 0.1)),
-                   emission_scale=0.0, torch=float(rng.uniform(0.5, 1.0)))
-        return "very-dark"
-
-
-def fx_px(height: int, fovy_deg: float) -> float:
-    """Focal length (px) of a pinhole camera `height` px tall with vertical field of view fovy."""
-    return height / (2.0 * math.tan(math.radians(fovy_deg) / 2.0))
-
-
-def _rot(yaw: float) -> np.ndarray:
-    return np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
-
-
-def camera_offset(world: World) -> np.ndarray:
-    """The camera's planar position in the robot's base frame (m): teleporting the base turns the
-    camera about the base, which also moves it; views b are made by turning about the camera."""
-    world.teleport(Pose2D(0.0, 0.0, 0.0))
-    return world.data.cam_xpos[world._cam][:2].copy()
-
-
-# --- data -----------------------------------------------------------------------------------
 @dataclass
 class Views:
     """Rendered training places: two images each (N, H, W, 3) uint8, where, and the yaw between them."""
@@ -149,105 +34,19 @@ class Views:
     xy: np.ndarray  # (N, 2) m, camera position (world frame)
     yaw: np.ndarray  # (N,) rad, of view a
     dyaw: np.ndarray  # (N,) rad, view b = view a turned left by dyaw
-    room: np.ndarray  # (N,) int
+    room: np.ndarray  # (N,) int, index into `seeds`
+    camera: CameraIntrinsics
+    """The camera the views were rendered with (before any resize: the field of view is what counts)."""
+    seeds: tuple[int, ...] = ()
+    """The rooms' seeds (`scenes.rooms.random_room`), by room index."""
 
 
-def render_room(seed: int, n: int, args: Args, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """`n` places along the route of room `seed`: stratified arc length, lateral and yaw jitter;
-    each render under `Lights.randomise` lighting, through the navigation camera's sensor model."""
-    world = World(random_room(seed), camera=CAMERA, perturbations=(_Torch(),))
-    lights = Lights.of(world)
-    camera = sensor(CAMERA.width)
-    route = world.scene.route
-    offset = camera_offset(world)
-    s = (np.arange(n) + rng.random(n)) / n * route.length
-    out: dict[str, list] = {"a": [], "b": [], "xy": [], "yaw": [], "dyaw": []}
-    for si in s:
-        xy = route.point_at(si)
-        h = route.heading_at(si)
-        normal = np.array([-math.sin(h), math.cos(h)])
-        xy = xy + normal * rng.uniform(-args.lateral_m, args.lateral_m)
-        yaw = h + math.radians(rng.uniform(-args.yaw_jitter_deg, args.yaw_jitter_deg))
-        dyaw = math.radians(rng.uniform(-args.max_dyaw_deg, args.max_dyaw_deg))
-        cam = xy + _rot(yaw) @ offset
-        for key, y in (("a", yaw), ("b", yaw + dyaw)):
-            lights.randomise(world, rng)
-            base = cam - _rot(y) @ offset  # turn about the camera, not the base: a pure rotation
-            world.teleport(Pose2D(float(base[0]), float(base[1]), float(y)))
-            out[key].append(resize(camera.expose(world.render()[0], rng), args.input_size))
-        out["xy"].append(cam)
-        out["yaw"].append(yaw)
-        out["dyaw"].append(dyaw)
-    world.close()
-    return {k: np.asarray(v) for k, v in out.items()}
+@dataclass
+class HeldOut:
+    """Held-out rooms (each a dict with the `HELD_OUT_KEYS`), their seeds, the camera they were
+    rendered with and the protocol that made them (in words, for the manifest)."""
 
-
-def render_training_set(args: Args) -> Views:
-    seeds = [TRAIN_SEEDS[0] + args.seed * args.rooms + i for i in range(args.rooms)]
-    parts = []
-    with progress_bar() as bar:
-        task = bar.add_task("render training rooms", total=len(seeds))
-        for i, seed in enumerate(seeds):
-            parts.append(render_room(seed, args.views_per_room, args, np.random.default_rng([args.seed, seed])))
-            bar.advance(task)
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    room = np.repeat(np.arange(len(seeds)), args.views_per_room)
-    return Views(cat["a"], cat["b"], cat["xy"], cat["yaw"], cat["dyaw"], room)
-
-
-# --- held-out views ---------------------------------------------------------------------------
-def render_eval_room(seed: int, args: Args) -> dict[str, np.ndarray]:
-    """Database along the route every eval_spacing_m (built lighting) and a query at each place
-    (lateral +-0.15 m, yaw +-3 deg, every light dimmed to 0.4) - the lab test's protocol - plus,
-    per place, the database view turned about the camera by U(-8, 8) deg and dimmed (stage II), and
-    a hard query (lateral +-0.5 m, yaw +-10 deg, random lighting as in training, through the
-    camera's sensor model; its place is the route point it was displaced from), and queries as the
-    lab's dark and very-dark repeats see them (lateral +-0.15 m, yaw +-3 deg, through the camera's
-    auto exposure and noise): "dark", one light source left at x0.3, and "very_dark", every light
-    at x0.02 with the robot's torch on."""
-    rng = np.random.default_rng([seed, 1])
-    world = World(random_room(seed), camera=CAMERA, perturbations=(_Torch(),))
-    lights = Lights.of(world)
-    camera = sensor(CAMERA.width)
-    n_lights = len(lights.diffuse)
-    lit = [i for i in range(n_lights) if lights.active[i]]
-    route = world.scene.route
-    offset = camera_offset(world)
-    s = np.arange(0.0, route.length, args.eval_spacing_m)
-    out: dict[str, list] = {"db": [], "q": [], "db_xy": [], "q_xy": [], "rot": [], "rot_dyaw": [], "hard": [],
-                            "dark": [], "very_dark": [], "dark_xy": []}
-    for si in s:
-        xy, h = route.point_at(si), route.heading_at(si)
-        lights.apply(world)
-        world.teleport(Pose2D(float(xy[0]), float(xy[1]), h))
-        out["db"].append(world.render()[0])
-        out["db_xy"].append(xy)
-        xq = xy + np.array([-math.sin(h), math.cos(h)]) * rng.uniform(-0.15, 0.15)
-        lights.apply(world, 0.4)
-        world.teleport(Pose2D(float(xq[0]), float(xq[1]), h + math.radians(rng.uniform(-3, 3))))
-        out["q"].append(world.render()[0])
-        out["q_xy"].append(xq)
-        # stage II: the database view turned about the camera by a known yaw, dimmed
-        dyaw = math.radians(rng.uniform(-8.0, 8.0))
-        cam = xy + _rot(h) @ offset
-        base = cam - _rot(h + dyaw) @ offset
-        world.teleport(Pose2D(float(base[0]), float(base[1]), h + dyaw))
-        out["rot"].append(world.render()[0])
-        out["rot_dyaw"].append(dyaw)
-        # hard: displaced up to 0.5 m sideways and 10 deg, training-style random lighting
-        xh = xy + np.array([-math.sin(h), math.cos(h)]) * rng.uniform(-0.5, 0.5)
-        lights.randomise(world, rng)
-        world.teleport(Pose2D(float(xh[0]), float(xh[1]), h + math.radians(rng.uniform(-10, 10))))
-        out["hard"].append(camera.expose(world.render()[0], rng))
-        # the lab's dark and very-dark repeats: one pose, two lightings, the camera's sensor model
-        xd = xy + np.array([-math.sin(h), math.cos(h)]) * rng.uniform(-0.15, 0.15)
-        world.teleport(Pose2D(float(xd[0]), float(xd[1]), h + math.radians(rng.uniform(-3, 3))))
-        one = np.zeros(n_lights, bool)
-        one[lit[int(rng.integers(len(lit)))]] = True
-        lights.apply(world, 0.3, one, headlight_scale=0.3, emission_scale=0.0)
-        out["dark"].append(camera.expose(world.render()[0], rng))
-        lights.apply(world, 0.02, None, headlight_scale=0.05, emission_scale=0.0, torch=0.8)
-        out["very_dark"].append(camera.expose(world.render()[0], rng))
-        out["dark_xy"].append(xd)
-    world.close()
-    return {k: np.asarray(v) for k, v in out.items()}
+    rooms: list[dict[str, np.ndarray]]
+    seeds: list[int]
+    camera: CameraIntrinsics
+    protocol: str = ""

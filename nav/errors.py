@@ -27,3 +27,8 @@ class WeightsError(TnrError):
 
 class RenderError(TnrError):
     """Offscreen rendering cannot start (no GL) or the camera exceeds the offscreen buffer."""
+
+
+class SequenceError(TnrError):
+    """A recorded sequence file is missing, corrupt, of another format version, or has a dropped or
+    repeated frame."""

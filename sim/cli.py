@@ -1,4 +1,4 @@
-"""The `tnr` command: demo, teach, repeat, run, sweep, train, bench. User errors print one line, no traceback."""
+"""The `tnr` command: demo, teach, repeat, run, sweep, train, eval, bench. User errors print one line, no traceback."""
 from __future__ import annotations
 
 import argparse
@@ -78,9 +78,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _train(rest: list[str]) -> int:
-    from models import train_features
+    from sim.training_views import train_features
 
-    return int(train_features.main(rest) or 0)
+    return train_features(rest)
+
+
+def _eval(rest: list[str]) -> int:
+    from sim.training_views import eval_features
+
+    return eval_features(rest)
 
 
 def _bench(rest: list[str]) -> int:
@@ -122,9 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--retry-failed", action="store_true", help="run the trials recorded as failed again")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.add_parser("train", help="train networks: `tnr train features [...]`", add_help=False)
+    sub.add_parser("eval", help="evaluate networks: `tnr eval features [--weights FILE]`", add_help=False)
     sub.add_parser("bench", help="benchmarks: `tnr bench speed`", add_help=False)
     sub.add_parser("experiment", help="the papers' experiments: `tnr experiment NAME|all`", add_help=False)
-    if argv[:1] in (["train"], ["bench"], ["experiment"]):
+    if argv[:1] in (["train"], ["eval"], ["bench"], ["experiment"]):
         cmd, rest = argv[0], argv[1:]
     else:
         cmd, rest = None, []
@@ -133,6 +140,10 @@ def main(argv: list[str] | None = None) -> int:
             if rest[:1] != ["features"]:
                 p.error("usage: tnr train features [options]")
             return _train(rest[1:])
+        if cmd == "eval":
+            if rest[:1] != ["features"]:
+                p.error("usage: tnr eval features [--weights FILE] [--eval-rooms N]")
+            return _eval(rest[1:])
         if cmd == "bench":
             return _bench(rest)
         if cmd == "experiment":

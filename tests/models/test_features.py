@@ -132,13 +132,13 @@ def test_trained_extractor_recognises_lab_places_under_dimming(extractor: Featur
 
 
 def test_feature_eval_command_scores_the_shipped_weights_on_a_held_out_room(capsys) -> None:
-    """`python -m models.feature_eval` (the manifest's held-out protocol for any weight file): on
+    """`tnr eval features` (the manifest's held-out protocol for any weight file): on
     the first held-out room the shipped weights find the place in the dark and very dark
     (measured 0.97 dimmed, 0.95 dark, 0.92 very dark; the untrained network 0.17 / 0.35 / 0.04
     over 8 rooms)."""
-    from models import feature_eval
+    from sim.cli import main
 
-    assert feature_eval.main(["--eval-rooms", "1"]) == 0
+    assert main(["eval", "features", "--eval-rooms", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["recall_at_1"]["grid2x2"] >= 0.85
     assert out["recall_at_1_dark"] >= 0.85 and out["recall_at_1_very_dark"] >= 0.8
