@@ -56,6 +56,26 @@ class Route:
         d = v[i + 1] - v[i]
         return float(np.arctan2(d[1], d[0]))
 
+    def offset(self, left_m: float) -> Route:
+        """The same route `left_m` m to the left of the direction of travel (negative: right):
+        each vertex moved along the bisector of its two segments' normals, scaled so that both
+        segments stay `left_m` away (a mitred corner); the ends of an open route move along their
+        segment's normal."""
+        v = self.points
+        n = len(v)
+        d = np.diff(self.vertices, axis=0)
+        normals = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        if self.closed:
+            before, after = normals[np.arange(n) - 1], normals[np.arange(n)]
+        else:
+            before = np.vstack([normals[:1], normals])
+            after = np.vstack([normals, normals[-1:]])
+        bis = before + after
+        cos_half = np.maximum(np.sum(bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-12) * after,
+                                     axis=1), 0.2)  # at most 5x the offset at a hairpin
+        bis = bis / np.maximum(np.linalg.norm(bis, axis=1, keepdims=True), 1e-12) / cos_half[:, None]
+        return Route(v + left_m * bis, self.closed)
+
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closest point on the polyline for each query point.
 

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 from dm_control import mjcf
 
+from nav.cells import CellGrid
 from nav.types import Pose2D
 from scenes.route import Route
 
@@ -26,3 +27,5 @@ class SceneSpec:
     offscreen: tuple[int, int] = (640, 480)
     footprints: list[tuple[float, float, float, float]] = field(default_factory=list)
     """Floor-plan rectangles of landmark obstacles (e.g. the lab's pillar), for plots."""
+    cells: CellGrid | None = None
+    """The place cells (DSL Sec. III) of an outdoor workspace; None where a scene has none."""

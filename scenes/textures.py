@@ -128,3 +128,128 @@ def books(rng: np.random.Generator, width: int = 256, height: int = 256, rows: i
             x += w + 1
         img[(r + 1) * rh - 4:(r + 1) * rh] = 110
     return img
+
+
+# --- outdoor surfaces and parts (the district) ---------------------------------------------------
+
+FACADE_STYLES = ("punched", "ribbon", "curtain", "brick", "shutters", "cladding")
+
+
+def facade_bay(rng: np.random.Generator, wall: tuple[float, float, float], glass: tuple[float, float, float],
+               style: str, size: tuple[int, int] = (64, 64)) -> np.ndarray:
+    """One bay of one floor of a building front (a texture tile, repeated bays x floors on a face):
+    "punched" (a window in a plain wall), "ribbon" (a band of glass), "curtain" (a glass wall with
+    mullions), "brick" (brick courses round a window), "shutters" (a window between coloured
+    shutters) or "cladding" (corrugated sheet, a small high window: sheds, warehouses)."""
+    h, w = size
+    wall_c, glass_c = np.array(wall) * 255, np.array(glass) * 255
+    base = (0.9 + 0.1 * _smooth_noise(rng, (h, w), 16))[..., None]
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = wall_c
+    if style == "brick":
+        for r, y in enumerate(range(0, h, 6)):
+            img[y:y + 1] *= 0.7
+            for x in range((r % 2) * 6, w, 12):
+                img[y:y + 6, x:x + 1] *= 0.75
+    if style == "cladding":
+        img[:, ::4] *= 0.72
+        img[:, 1::4] *= 0.86
+        img[8:16, w // 3:2 * w // 3] = glass_c
+    elif style == "curtain":
+        img[:] = glass_c
+        img[:, :3] = img[:, -3:] = wall_c
+        img[:4] = wall_c
+        img[h // 2:h // 2 + 2] = wall_c * 0.8
+    elif style == "ribbon":
+        img[h // 4:3 * h // 4 + 4] = glass_c
+        img[h // 4:3 * h // 4 + 4, ::w // 3] = wall_c * 0.6
+    else:  # punched, brick, shutters: one window
+        x0, x1, y0, y1 = w // 4, 3 * w // 4, h // 5, 4 * h // 5
+        img[y0 - 2:y1 + 2, x0 - 2:x1 + 2] = 235.0
+        img[y0:y1, x0:x1] = glass_c
+        img[y0:y1, w // 2 - 1:w // 2 + 1] = 220.0
+        if style == "shutters":
+            shutter = np.array([rng.uniform(0.1, 0.9) for _ in range(3)]) * 255
+            img[y0:y1, x0 - 9:x0 - 2] = shutter
+            img[y0:y1, x1 + 2:x1 + 9] = shutter
+    img[-3:] *= 0.8  # floor line
+    return np.clip(img * base, 0, 255).astype(np.uint8)
+
+
+def grass(rng: np.random.Generator, colour: tuple[float, float, float], size: int = 256) -> np.ndarray:
+    """Lawn: `colour` (0..1 RGB) with patchy brightness and fine blades of noise."""
+    g = 0.75 + 0.35 * _smooth_noise(rng, (size, size), size // 6) + 0.15 * (rng.random((size, size)) - 0.5)
+    return _tint(g.astype(np.float32), np.array(colour) * 255)
+
+
+def foliage(rng: np.random.Generator, colours: tuple[tuple[float, float, float], ...], size: int = 128,
+            blobs: int = 400) -> np.ndarray:
+    """A tree canopy: overlapping leaf clusters in `colours` (0..1 RGB) over the darkest of them."""
+    pal = np.array(colours) * 255
+    img = np.empty((size, size, 3), np.float32)
+    img[:] = pal.min(axis=0) * 0.6
+    for _ in range(blobs):
+        c = pal[rng.integers(len(pal))] * rng.uniform(0.7, 1.15)
+        cv2.circle(img, (int(rng.integers(size)), int(rng.integers(size))), int(rng.integers(2, 7)),
+                   tuple(float(v) for v in c), -1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def twigs(rng: np.random.Generator, size: int = 128) -> np.ndarray:
+    """A bare crown in winter: dark branching twigs over a pale grey sky-coloured ground."""
+    img = np.full((size, size, 3), (175.0, 178.0, 185.0), np.float32)
+    for _ in range(70):
+        x, y = float(rng.uniform(0, size)), float(rng.uniform(0, size))
+        a = float(rng.uniform(0, 2 * np.pi))
+        for _ in range(4):
+            x2, y2 = x + 14 * np.cos(a), y + 14 * np.sin(a)
+            cv2.line(img, (int(x), int(y)), (int(x2), int(y2)), (70.0, 58.0, 48.0), int(rng.integers(1, 3)))
+            x, y, a = x2, y2, a + float(rng.normal(0, 0.6))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def stripes(colours: tuple[tuple[int, int, int], tuple[int, int, int]], n: int = 4, size: int = 64,
+            diagonal: bool = True) -> np.ndarray:
+    """Warning stripes: `n` pairs of bands of two RGB colours (0-255), diagonal or vertical."""
+    yy, xx = np.mgrid[0:size, 0:size]
+    band = ((xx + yy) if diagonal else xx) * n // size % 2
+    return np.where(band[..., None] == 0, np.array(colours[0]), np.array(colours[1])).astype(np.uint8)
+
+
+def _cover_mask(rng: np.random.Generator, shape: tuple[int, int], cover: float, scale: int) -> np.ndarray:
+    """A patchy mask (True = covered) over a fraction `cover` (0..1) of an image of `shape`."""
+    if cover >= 1.0:
+        return np.ones(shape, bool)
+    n = _smooth_noise(rng, shape, scale) + 0.15 * rng.random(shape).astype(np.float32)
+    return n >= np.quantile(n, 1.0 - cover)
+
+
+def snow_cover(image: np.ndarray, cover: float, rng: np.random.Generator) -> np.ndarray:
+    """`image` (RGB uint8) with a fraction `cover` (0..1) of it under snow: near white with faint
+    blue-grey drifts; what lies under a thin edge still shows through a little."""
+    h, w = image.shape[:2]
+    g = 0.86 + 0.08 * _smooth_noise(rng, (h, w), max(2, h // 24)) + 0.04 * rng.random((h, w))
+    snow = g[..., None] * np.array([245.0, 248.0, 255.0])
+    mask = _cover_mask(rng, (h, w), cover, max(2, h // 12))
+    out = np.where(mask[..., None], 0.92 * snow + 0.08 * image, image)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def leaf_cover(image: np.ndarray, cover: float, rng: np.random.Generator) -> np.ndarray:
+    """`image` (RGB uint8) with a fraction `cover` (0..1) of it under fallen leaves: clusters of
+    brown, ochre, rust and faded green, a few pixels each."""
+    h, w = image.shape[:2]
+    palette = np.array([[150, 85, 30], [190, 120, 40], [120, 60, 25], [95, 110, 40], [170, 140, 60], [140, 45, 25]],
+                       np.float32)
+    idx = rng.integers(len(palette), size=(h // 3 + 1, w // 3 + 1))
+    leaves = palette[idx].repeat(3, axis=0).repeat(3, axis=1)[:h, :w]
+    leaves *= (0.7 + 0.4 * rng.random((h, w, 1))).astype(np.float32)
+    mask = _cover_mask(rng, (h, w), cover, max(2, h // 16))
+    mask &= rng.random((h, w)) < 0.92  # the ground shows between a few leaves
+    return np.clip(np.where(mask[..., None], leaves, image), 0, 255).astype(np.uint8)
+
+
+def wet(image: np.ndarray, wetness: float) -> np.ndarray:
+    """`image` (RGB uint8) after rain: darker by up to 45 % and a little bluer at `wetness` 1."""
+    k = 1.0 - 0.45 * wetness * np.array([1.0, 0.97, 0.9])
+    return np.clip(image.astype(np.float32) * k, 0, 255).astype(np.uint8)

@@ -15,13 +15,16 @@ random numbers of another.
 The registered ones, by scenario name (SSM-Nav Sec. IV-A): "lighting" (bright / dark / very dark,
 Table I), "domain-shift" (moved, removed, added objects, new posters and floors), "camera"
 (exposure, gamma, noise, motion blur), "odometry" (encoder errors), "sideways-push" (Fig. 7),
-"start-pose" (Fig. 7) and "kidnap" (Fig. 8). To add one: a frozen dataclass subclass with its
-parameters as fields, validated in `__post_init__`, decorated with `@register("name")`.
+"start-pose" (Fig. 7), "kidnap" (Fig. 8) and, outdoors, "cell-shift" (the district's cells under
+snow, leaves, rain, changed trees, cars, construction or dusk; DSL Sec. I). To add one: a frozen
+dataclass subclass with its parameters as fields, validated in `__post_init__`, decorated with
+`@register("name")`.
 """
 from sim.perturb.base import PERTURBATIONS, Perturbation, register
 from sim.perturb.displacements import Kidnap, SidewaysPush, StartPose, robot_collides
 from sim.perturb.domain_shift import FLOORS, POSTER_MODES, DomainShift, floor_texture
 from sim.perturb.lighting import LEVELS, MAX_GL_LIGHTS, TORCH_LIGHT, Lighting
+from sim.perturb.outdoor import CellShift
 from sim.perturb.sensors import CameraEffects, OdometryError
 
 __all__ = [
@@ -32,6 +35,7 @@ __all__ = [
            "POSTER_MODES",
            "TORCH_LIGHT",
            "CameraEffects",
+           "CellShift",
            "DomainShift",
            "Kidnap",
            "Lighting",

@@ -81,3 +81,13 @@ def test_progress_decreases_when_driving_backwards():
     total, values = _drive(route, s)
     assert total == pytest.approx(-1.5 * RECT_LENGTH, abs=0.01)
     assert np.all(np.diff(values) < 0.0)
+
+
+def test_offset_route_keeps_its_distance_from_every_segment():
+    square = Route(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]), closed=True)
+    inner = square.offset(1.0)  # counter-clockwise: left is inside
+    _, lateral = square.project(inner.point_at(np.arange(0.0, inner.length, 0.25)))
+    np.testing.assert_allclose(lateral, 1.0, atol=1e-9)
+    assert inner.length == pytest.approx(32.0)
+    open_l = Route(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]), closed=False).offset(-1.0)
+    np.testing.assert_allclose(open_l.points, [[0.0, -1.0], [11.0, -1.0], [11.0, 10.0]], atol=1e-12)
