@@ -44,6 +44,54 @@ def render_ms(config: TrialConfig, n: int = 50) -> float:
     return ms
 
 
+def dsl_speed(steps: int = 3000, frames: int = 50) -> dict:
+    """The DSL diagnoser's costs: `diagnoser_ms_per_step` (the observer's EKF and both diagnoses
+    with the networks' outputs replayed, median over a synthetic `steps`-step drive of 0.15 m steps
+    through a 30 m grid, a wrong cell every 40th step), and the shipped networks' `deepvo_ms` and
+    `vpc_ms` per 160 x 120 frame (medians over `frames` frames; None with the reason when the
+    weights are missing)."""
+    from nav.cells import CellGrid
+    from nav.dsl import DSLObserver
+    from nav.types import Frame, Odometry
+
+    grid = CellGrid((-120.0, -75.0), (8, 5))
+    rng = np.random.default_rng(0)
+    yaw = np.cumsum(rng.normal(0.0, 0.03, steps))
+    xy = np.cumsum(0.15 * np.column_stack([np.cos(yaw), np.sin(yaw)]), axis=0)  # stays inside the grid
+    cells = np.clip(grid.cell_of(xy), 0, grid.n_cells - 1)
+    cells[::40] = (cells[::40] + 3) % grid.n_cells
+    table = np.array([grid.centre(c) for c in range(grid.n_cells)])
+    k = {"i": 0}
+    image = np.zeros((120, 160, 3), np.uint8)
+    obs = DSLObserver(lambda f: np.array([0.15, 0.0, 0.01]), lambda f: (int(cells[k["i"]]), None), table, grid,
+                      np.array([xy[0, 0], xy[0, 1], yaw[0]]))
+    times = []
+    for i in range(steps):
+        k["i"] = i
+        f = Frame(0.5 * i, image, None, Odometry(0.15 * i, 0.0, 0.15, 0.0))
+        t0 = time.perf_counter()
+        obs.observe(f)
+        obs.telemetry()
+        times.append((time.perf_counter() - t0) * 1e3)
+    out: dict = {"diagnoser_ms_per_step": float(np.median(times)), "diagnoser_ms_p99": float(np.percentile(times, 99))}
+    frames_ = rng.integers(0, 255, (frames, 120, 160, 3), dtype=np.uint8)
+    try:
+        from models import deepvo, place_classifier
+
+        vo = deepvo.load_default(image_size=(160, 120))
+        vpc = place_classifier.load_default(image_size=(160, 120))
+    except Exception as exc:  # the weights are made by `tnr train deepvo | place-classifier`
+        return {**out, "deepvo_ms": None, "vpc_ms": None, "networks_missing": str(exc)}
+    for name, net in (("deepvo_ms", vo), ("vpc_ms", vpc)):
+        t = []
+        for f in frames_:
+            t0 = time.perf_counter()
+            net(f)
+            t.append((time.perf_counter() - t0) * 1e3)
+        out[name] = float(np.median(t[1:]))
+    return out
+
+
 def speed(out: Path, show_progress: bool = True) -> dict:
     config = TrialConfig(repeat=RepeatConfig(laps=1))
     extractor = default_extractor(config)
@@ -82,14 +130,20 @@ def speed(out: Path, show_progress: bool = True) -> dict:
         "lap_max_lateral_error_m": summary["laps"][0]["max_lateral_error_m"],
         "lap_completion": summary["laps"][0]["completion"],
         "extractor": extractor.identity,
+        **dsl_speed(),
     }
     write_json(out, result)
     return result
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(argv or [])
+    if argv[:1] == ["shifts"]:
+        from sim import shift_strength
+
+        return shift_strength.main(argv[1:])
     p = argparse.ArgumentParser(prog="tnr bench", description=__doc__.splitlines()[0])
-    p.add_argument("which", choices=["speed"])
+    p.add_argument("which", choices=["speed", "shifts"])
     p.add_argument("--out", type=Path, default=Path("results/bench/speed.json"))
     args = p.parse_args(argv)
     r = speed(args.out)
@@ -102,9 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     t.add_column("target", justify="right")
     targets = {"real_time_factor": ">= 30 (issue: >= 10)", "overhead_ratio": "<= 3", "peak_rss_mb": "<= 1024",
                "teach_map_mb": "<= 20"}
+    targets["diagnoser_ms_per_step"] = "<= 2"
     for k in ("bare_ms_per_step", "repeat_ms_per_step", "bearnav_ms_per_step", "overhead_ratio", "real_time_factor", "peak_rss_mb",
-              "teach_map_mb"):
-        t.add_row(k, f"{r[k]:.2f}", targets.get(k, ""))
+              "teach_map_mb", "diagnoser_ms_per_step", "deepvo_ms", "vpc_ms"):
+        t.add_row(k, "-" if r.get(k) is None else f"{r[k]:.2f}", targets.get(k, ""))
     for k, v in r["latency_ms"].items():
         t.add_row(f"latency {k} (ms)", f"{v:.2f}", "<= 15 (decision)" if k == "total" else "")
     Console().print(t)

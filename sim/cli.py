@@ -78,9 +78,15 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _train(rest: list[str]) -> int:
-    from sim.training_views import train_features
+    if rest[:1] == ["features"]:
+        from sim.training_views import train_features
 
-    return train_features(rest)
+        return train_features(rest[1:])
+    from sim import dsl_training
+
+    if rest[:1] == ["deepvo"]:
+        return dsl_training.train_deepvo(rest[1:])
+    return dsl_training.train_place_classifier(rest[1:])
 
 
 def _eval(rest: list[str]) -> int:
@@ -127,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--out", default=None, help="results folder (default results/<sweep name>)")
     w.add_argument("--retry-failed", action="store_true", help="run the trials recorded as failed again")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
-    sub.add_parser("train", help="train networks: `tnr train features [...]`", add_help=False)
+    sub.add_parser("train", help="train networks: `tnr train features|deepvo|place-classifier [...]`", add_help=False)
     sub.add_parser("eval", help="evaluate networks: `tnr eval features [--weights FILE]`", add_help=False)
     sub.add_parser("bench", help="benchmarks: `tnr bench speed`", add_help=False)
     sub.add_parser("experiment", help="the papers' experiments: `tnr experiment NAME|all`", add_help=False)
@@ -137,9 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         cmd, rest = None, []
     try:
         if cmd == "train":
-            if rest[:1] != ["features"]:
-                p.error("usage: tnr train features [options]")
-            return _train(rest[1:])
+            if rest[:1] not in (["features"], ["deepvo"], ["place-classifier"]):
+                p.error("usage: tnr train features|deepvo|place-classifier [options]")
+            return _train(rest)
         if cmd == "eval":
             if rest[:1] != ["features"]:
                 p.error("usage: tnr eval features [--weights FILE] [--eval-rooms N]")

@@ -437,7 +437,9 @@ def _overridden(config: TrialConfig, overrides: dict[str, Any]) -> TrialConfig:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="tnr experiment", description=__doc__.splitlines()[0])
-    p.add_argument("name", choices=sorted(EXPERIMENTS) + ["all"])
+    from sim.dsl_experiments import COLUMNS as DSL_EXPERIMENTS
+
+    p.add_argument("name", choices=sorted(EXPERIMENTS) + sorted(DSL_EXPERIMENTS) + ["all"])
     p.add_argument("--out", type=Path, default=Path("results/experiments"))
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=None)
@@ -447,7 +449,19 @@ def main(argv: list[str] | None = None) -> int:
                         "write into another --out")
     args = p.parse_args(argv)
     overrides = parse_overrides(args.set)
-    for name in (EXPERIMENTS if args.name == "all" else [args.name]):
+    names = list(EXPERIMENTS) + list(DSL_EXPERIMENTS) if args.name == "all" else [args.name]
+    dsl = [n for n in names if n in DSL_EXPERIMENTS]
+    if dsl and overrides:
+        raise ConfigError("--set changes SSM-Nav scenario fields; the DSL experiments take their configuration "
+                          "from sim.dsl_experiments.DSLExperimentConfig")
+    if dsl:
+        from sim import dsl_experiments
+
+        dsl_experiments.run(dsl, args.out)
+        for name in dsl:
+            print((args.out / f"{name}.md").read_text())
+        print(f"wrote {', '.join(dsl)} (.json / .md / .png) in {args.out}")
+    for name in (n for n in names if n in EXPERIMENTS):
         out = run_experiment(name, args.out, args.backend, args.workers, args.address, overrides=overrides)
         print((args.out / f"{name}.md").read_text())
         print(f"wrote {args.out / name}.json / .md / .png in {out['wall_s']:.0f} s")

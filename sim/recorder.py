@@ -29,7 +29,7 @@ import scenes
 from nav.atomic import atomic_write
 from nav.errors import ConfigError, SequenceError
 from nav.types import CameraIntrinsics, Command, Frame, Odometry, Pose2D
-from scenes.route import RouteProgress
+from scenes.route import Route, RouteProgress
 from sim.perturb import PERTURBATIONS, Perturbation
 from sim.progress import progress_bar
 from sim.robot import CameraConfig
@@ -227,15 +227,17 @@ def record_route(scene: str = "lab", variant: str = "default", config: RecordCon
 
 
 def record(world: World, config: RecordConfig = RecordConfig(), driver: Driver | None = None,
-           show_progress: bool = False) -> Sequence:
-    """Drive `world` from its current pose with `driver` (default: pure pursuit along the scene's
-    route) and record a frame every 1/rate_hz s of sim time, from the first instant on, until the
-    route is done (one lap of a loop), `max_frames` are kept or `timeout_s` has passed. The world
-    must have been built with config.camera (config.seed is recorded as its seed: `make_world`)."""
+           show_progress: bool = False, route: Route | None = None) -> Sequence:
+    """Drive `world` from its current pose with `driver` (default: pure pursuit along `route`) and
+    record a frame every 1/rate_hz s of sim time, from the first instant on, until `route` is done
+    (one lap of a loop), `max_frames` are kept or `timeout_s` has passed. `route` defaults to the
+    scene's (another one, e.g. the scene's reversed or offset, is driven from the world's pose: put
+    the robot at its start first). The world must have been built with config.camera (config.seed
+    is recorded as its seed: `make_world`)."""
     if world.camera != config.camera:
         raise ConfigError(f"the world's camera {world.camera} is not the recorder's camera {config.camera}: build "
                           f"the world with camera=config.camera (sim.recorder.make_world does)")
-    route = world.scene.route
+    route = world.scene.route if route is None else route
     if driver is None:
         pursuit = config.pursuit if config.speed is None else replace(config.pursuit, speed=config.speed)
         driver = PurePursuit(route, pursuit).command

@@ -1,0 +1,158 @@
+"""The DSL diagnoser's data: the district's sessions (training and test drives, NCLT-style), the
+test domain's shifted cells, and the recordings cached on disk.
+
+A session is one drive of a district route by the teleoperator, recorded by `sim.recorder` with
+the camera and frame rate the networks were built for (`SESSION`). Training sessions are in the
+training domain; test sessions drive the test routes through the test domain, in which the cells
+of `TEST_DOMAIN` are shifted (snow, leaves, rain, autumn and bare trees, cars, construction,
+dusk; severities mixed). Which cells are shifted is configuration, known to the simulator and the
+metrics only (`true_shifted_cells`), never to the networks or nav/.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from nav.cells import CellGrid
+from nav.types import Pose2D
+from scenes.route import Route
+from sim.perturb import Perturbation
+from sim.perturb.base import changed_rects
+from sim.perturb.outdoor import CellShift
+from sim.recorder import RecordConfig, Sequence, make_world, record
+from sim.robot import CameraConfig
+from sim.teleop import PursuitConfig
+
+SCENE = "district"
+TRAIN_ROUTES = ("train-1", "train-2", "train-3")
+TEST_ROUTES = ("test-1", "test-2")
+
+SESSION = RecordConfig(
+    rate_hz=4.0, camera=CameraConfig(width=160, height=120, fovy_deg=45.0),
+    pursuit=PursuitConfig(lookahead=1.5, speed=1.0, omega_max=0.8, min_speed=0.1), control_hz=20.0,
+    timeout_s=3600.0)
+"""How a session is recorded: 4 frames a second at 1 m/s cruise (a frame every ~0.25 m, what
+DeepVO was trained on), a 160 x 120 camera with a 45 deg vertical field of view, raw renders (no
+auto exposure: dusk stays dark), pure pursuit with a 1.5 m look-ahead. NCLT's Segway ran at
+~1-1.5 m/s."""
+
+TEST_DOMAIN: tuple[CellShift, ...] = (
+    CellShift(cells=("cell09", "cell10"), ground="snow", seed=11),
+    CellShift(cells=("cell13",), ground="leaves", foliage="autumn", seed=12),
+    CellShift(cells=("cell19", "cell27"), construction=2, cars_added=3, seed=13),
+    CellShift(cells=("cell22",), dusk=0.8, seed=14),
+    CellShift(cells=("cell30",), foliage="removed", hedges="removed", cars_removed=1.0, seed=15),
+    CellShift(cells=("cell34",), ground="wet", ground_cover=0.8, cars_moved=0.5, seed=16),
+    CellShift(cells=("cell04",), ground="snow", ground_cover=0.5, foliage="bare", seed=17),
+)
+"""The test domain: 10 of the district's 40 cells (25 %), every one visited by both test routes,
+shifted by one perturbation each group: snow (full, and half with bare trees), fallen leaves with
+autumn trees, construction sites with parked cars, dusk, trees and hedges and cars removed, a wet
+ground with cars moved. Severities are mixed on purpose: not every shift need age every network."""
+
+
+@dataclass(frozen=True)
+class Session:
+    """One drive to record: route (a district variant), the shifts in force, the recorder's config."""
+
+    route: str
+    shifts: tuple[Perturbation, ...] = ()
+    config: RecordConfig = field(default_factory=lambda: SESSION)
+    offset_m: float = 0.0
+    """Drive parallel to the route, this far to its left (m; negative: right): another day's drive."""
+    reverse: bool = False
+    """Drive the route backwards (from its end to its start)."""
+
+    def digest(self) -> str:
+        """Identity of the recording (the scene as built, route, shifts, recorder config, offset):
+        its cache file's name, so an edited district is never served from an old recording."""
+        from sim.scenario import to_data
+
+        data = {"scene": scene_digest(self.route), "route": self.route, "config": to_data(self.config),
+                "offset_m": self.offset_m, "reverse": self.reverse,
+                "shifts": [to_data(p) for p in self.shifts]}
+        return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+@lru_cache(maxsize=None)
+def scene_digest(variant: str) -> str:
+    """sha256 (12 hex) of the district variant's MJCF and assets as built."""
+    import scenes
+
+    spec = scenes.build(SCENE, variant)
+    h = hashlib.sha256(spec.mjcf.to_xml_string().encode())
+    for name, data in sorted(spec.mjcf.get_assets().items()):
+        h.update(name.encode())
+        h.update(data)
+    return h.hexdigest()[:12]
+
+
+def record_session(session: Session, cache: Path | None = None, show_progress: bool = True) -> Sequence:
+    """The session's recording: loaded from `cache`/<route>-<digest>.npz when it is there, else
+    driven, recorded and (with a cache) saved atomically."""
+    path = None if cache is None else Path(cache) / f"{session.route}-{session.digest()}.npz"
+    if path is not None and path.is_file():
+        return Sequence.load(path)
+    world = make_world(SCENE, session.route, session.config, session.shifts)
+    route = world.scene.route
+    if session.reverse:
+        route = Route(route.points[::-1], route.closed)
+    if session.offset_m:
+        route = route.offset(session.offset_m)
+    if route is not world.scene.route:
+        start = route.point_at(0.0)
+        world.reset(Pose2D(float(start[0]), float(start[1]), route.heading_at(0.0)))
+    try:
+        seq = record(world, session.config, show_progress=show_progress, route=route)
+    finally:
+        world.close()
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        seq.save(path)
+    return seq
+
+
+HELD_OUT_ROUTES = ("train-1", "train-2")
+"""Held-out training-domain drives: these two together visit every cell."""
+HELD_OUT = replace(SESSION, seed=1, pursuit=replace(SESSION.pursuit, speed=0.9))
+HELD_OUT_OFFSET_M = 0.8
+"""A held-out drive runs 0.8 m left of the training drive's line, at 0.9 m/s (so its frames fall
+between the training frames' places), with another seed: another day on the same roads, never a
+split of one drive's near-duplicate consecutive frames."""
+
+
+def training_sessions() -> list[Session]:
+    """The training sessions (training domain): every training route once."""
+    return [Session(r) for r in TRAIN_ROUTES]
+
+
+def held_out_sessions() -> list[Session]:
+    """The held-out training-domain sessions (see HELD_OUT_OFFSET_M)."""
+    return [Session(r, (), HELD_OUT, HELD_OUT_OFFSET_M) for r in HELD_OUT_ROUTES]
+
+
+def true_shifted_cells(shifts: tuple[Perturbation, ...], grid: CellGrid, route: str = TEST_ROUTES[0]) -> np.ndarray:
+    """Per cell (bool, n_cells): whether a shift changed it (from the perturbations' own report,
+    `changed_rects`, on a world built with them). Ground truth: the metrics only."""
+    world = make_world(SCENE, route, replace(SESSION, camera=CameraConfig(width=32, height=24)), shifts)
+    try:
+        rects = changed_rects(world)
+    finally:
+        world.close()
+    out = np.zeros(grid.n_cells, bool)
+    for r in rects:
+        out[grid.cells_in_rect(r)] = True
+    return out
+
+
+def visited_cells(seq: Sequence, grid: CellGrid) -> np.ndarray:
+    """Per cell (bool): whether the recorded drive passed through it (ground truth)."""
+    cells = grid.cell_of(seq.base_pose[:, :2])
+    out = np.zeros(grid.n_cells, bool)
+    out[cells[cells >= 0]] = True
+    return out

@@ -1,0 +1,57 @@
+"""The DSL experiments' scoring glue on a run whose answers are known by construction."""
+import numpy as np
+import pytest
+
+from nav.cells import CellGrid
+from nav.diagnosis import FAULT, OK, DiagnosisConfig, dsl_map
+from sim.dsl_experiments import RouteRun, dead_reckoning, path_rows, region_rows, true_increments
+
+GRID = CellGrid((0.0, 0.0), (4, 1))
+
+
+def _run() -> RouteRun:
+    x = np.arange(0.0, 90.0, 0.5)  # a straight 90 m drive east through cells 0, 1, 2 (never 3)
+    gt = np.column_stack([x, np.full_like(x, 15.0), np.zeros_like(x)])
+    inc = true_increments(gt)
+    cells = GRID.cell_of(gt[:, :2])
+    vo_state = np.where(cells == 1, FAULT, OK)  # the diagnoser blamed cell 1 only
+    vpr_fault = np.zeros(len(x), bool)
+    m = dsl_map(cells, vo_state, vpr_fault, GRID.n_cells, DiagnosisConfig())
+    ekf = gt.copy()
+    ekf[:, 1] += 2.0  # vanilla 2 m off everywhere
+    with_dsl = gt.copy()
+    with_dsl[:, 1] += 0.5
+    out = {"map": m, "ekf_x": ekf, "with_dsl_x": with_dsl, "vo_increment": inc}
+    return RouteRun("synthetic", gt, out, cells, cells, np.array([False, True, True, False]),
+                    np.array([True, True, True, False]), 0.0)
+
+
+def test_region_rows_score_the_map_against_the_visited_shifted_cells():
+    (row,) = region_rows([_run()])
+    # found {1}; truly shifted and visited {1, 2}: precision 1, recall 1/2
+    assert row["precision"] == 1.0 and row["recall"] == 0.5 and row["f1"] == pytest.approx(2 / 3)
+    assert (row["n_shifted_true"], row["n_shifted_found"], row["n_visited"]) == (2, 1, 3)
+
+
+def test_path_rows_give_the_aligned_ate_of_both_paths_and_the_vo_alone():
+    (row,) = path_rows([_run()])
+    # a constant offset is removed by the SE(2) alignment: both paths and the exact VO score 0
+    assert row["ate_vanilla_m"] == pytest.approx(0.0, abs=1e-9)
+    assert row["ate_dsl_m"] == pytest.approx(0.0, abs=1e-9)
+    assert row["ate_vo_only_m"] == pytest.approx(0.0, abs=1e-9)
+    assert row["length_m"] == pytest.approx(89.5)
+    np.testing.assert_allclose(dead_reckoning(_run()), _run().gt, atol=1e-9)
+
+
+def test_path_rows_rank_a_path_with_a_smaller_excursion_better():
+    run = _run()
+    bump = (run.gt[:, 0] >= 30) & (run.gt[:, 0] < 60)
+    run.out["ekf_x"] = run.gt.copy()
+    run.out["ekf_x"][bump, 1] += 3.0
+    run.out["with_dsl_x"] = run.gt.copy()
+    run.out["with_dsl_x"][bump, 1] += 1.0
+    (row,) = path_rows([run])
+    # unaligned RMS of a 3 m excursion over a third of the samples is 3 / sqrt(3); alignment only lowers it
+    assert 0.5 < row["ate_vanilla_m"] <= 3.0 / np.sqrt(3) + 1e-9
+    assert row["ate_dsl_m"] == pytest.approx(row["ate_vanilla_m"] / 3.0, rel=1e-6)  # the error scales linearly
+    assert row["reduction_pct"] == pytest.approx(100.0 * (1 - 1 / 3), rel=1e-6)
