@@ -13,7 +13,7 @@ import scenes
 from nav.errors import ConfigError
 from nav.types import Command, Frame, Odometry, Pose2D
 from scenes.route import RouteProgress
-from sim.perturb import (PERTURBATIONS, TORCH_LIGHT, CameraEffects, DomainShift, Kidnap, Lighting, OdometryError,
+from sim.perturb import (PERTURBATIONS, TORCH_LIGHT, CameraEffects, CellShift, DomainShift, Kidnap, Lighting, OdometryError,
                          SidewaysPush, StartPose, robot_collides)
 from sim.robot import CameraConfig
 from sim.world import World
@@ -414,4 +414,4 @@ def test_unknown_region_is_refused_listing_the_regions():
 def test_every_perturbation_is_registered_under_its_scenario_name():
     assert {k: v for k, v in PERTURBATIONS.items() if v.__module__.startswith("sim.perturb.")} == {
         "lighting": Lighting, "domain-shift": DomainShift, "camera": CameraEffects, "odometry": OdometryError,
-        "sideways-push": SidewaysPush, "start-pose": StartPose, "kidnap": Kidnap}
+        "sideways-push": SidewaysPush, "start-pose": StartPose, "kidnap": Kidnap, "cell-shift": CellShift}
