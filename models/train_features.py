@@ -173,6 +173,9 @@ def dense_loss(fa: torch.Tensor, fb: torch.Tensor, targets: torch.Tensor, tau: f
 
 
 # --- manifest --------------------------------------------------------------------------------
+OTHER_SECTIONS = ("deepvo", "place_classifier")
+"""Keys of manifest.json that other networks' training writes: kept when the features' part is rewritten."""
+
 def _portable(path: Path) -> str:
     """`path` relative to the repository root when it lies inside it (manifests travel between machines)."""
     root = WEIGHTS_DIR.parent.parent
@@ -334,7 +337,11 @@ def run(args: Args, views: Views, held_out: HeldOut, *, bench: list[dict], camer
         "torch": torch.__version__, "total_seconds": round(time.perf_counter() - t_start, 1),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }
-    (args.out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
+    previous = args.out / MANIFEST
+    if previous.is_file():  # the other networks' sections (deepvo, place_classifier) stay as they were
+        old = json.loads(previous.read_text())
+        manifest.update({k: old[k] for k in OTHER_SECTIONS if k in old})
+    previous.write_text(json.dumps(manifest, indent=2) + "\n")
     print(f"wrote {path} ({manifest['size_bytes'] / 1e6:.1f} MB) and {args.out / MANIFEST} in "
           f"{manifest['total_seconds']:.0f} s")
     return manifest

@@ -126,6 +126,20 @@ between the training frames' places), with another seed: another day on the same
 split of one drive's near-duplicate consecutive frames."""
 
 
+DEEPVO_TRAINING = (("train-1", 1.0), ("train-2", 1.2), ("train-3", 0.8))
+"""DeepVO's training sessions: (route, cruise speed m/s). Speeds differ so that the network must
+read the step length from the images (trained at 1.0 and 1.2 m/s only, it learned the yaw but
+predicted the mean step: held-out dx error no better than the constant-velocity prior's)."""
+DEEPVO_HELD_OUT = Session("train-3", (), replace(SESSION, seed=2, max_frames=1200), offset_m=0.75, reverse=True)
+"""DeepVO's held-out training-domain drive: train-3's loop backwards, 0.75 m to the side, at
+1.0 m/s, its first 1200 frames (~300 m: ~1000 segments of 50 m)."""
+
+
+def deepvo_sessions() -> tuple[list[Session], list[Session]]:
+    """(training, held-out) sessions of `tnr train deepvo`."""
+    return [Session(r, (), replace(SESSION, speed=v)) for r, v in DEEPVO_TRAINING], [DEEPVO_HELD_OUT]
+
+
 def training_sessions() -> list[Session]:
     """The training sessions (training domain): every training route once."""
     return [Session(r) for r in TRAIN_ROUTES]

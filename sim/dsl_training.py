@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.dsl_data import SCENE, Session, held_out_sessions, record_session, training_sessions
+from sim.dsl_data import SCENE, Session, deepvo_sessions, held_out_sessions, record_session, training_sessions
 from sim.recorder import Sequence
 
 CACHE = Path("results/dsl/recordings")
@@ -64,14 +64,17 @@ def train_deepvo(rest: list[str]) -> int:
 
     args, cache = _args_from_cli(td.Args, rest, "tnr train deepvo")
     t0 = time.perf_counter()
-    tr, ho = training_sessions(), held_out_sessions()
+    tr, ho = deepvo_sessions()
     train_seqs, held_seqs = _record(tr, cache), _record(ho, cache)
     record_s = time.perf_counter() - t0
     q = train_seqs[0]
+    describe = lambda ss: [(s.route, s.config.speed, s.offset_m, "reverse" if s.reverse else "forward")  # noqa: E731
+                           for s in ss]
     args = dataclasses.replace(args, workspace=SCENE, image_size=(q.intrinsics.width, q.intrinsics.height),
                                rate_hz=q.rate_hz, command=" ".join(["tnr train deepvo"] + [shlex.quote(a) for a in rest]),
-                               data=f"{SCENE} training sessions {[s.route for s in tr]} (recorded in {record_s:.0f} s); "
-                                    f"held out: {[(s.route, s.offset_m) for s in ho]}")
+                               data=f"{SCENE}, sim.dsl_data.SESSION camera and rate; training (route, m/s, offset m, "
+                                    f"direction): {describe(tr)}; held out: {describe(ho)}, first "
+                                    f"{ho[0].config.max_frames} frames (recorded in {record_s:.0f} s)")
     figures = td.train(args, [(s.rgb, s.base_pose) for s in train_seqs], [(s.rgb, s.base_pose) for s in held_seqs])
     print({k: figures[k] for k in ("held_out",) if k in figures})
     return 0
