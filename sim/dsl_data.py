@@ -117,15 +117,6 @@ def record_session(session: Session, cache: Path | None = None, show_progress: b
     return seq
 
 
-HELD_OUT_ROUTES = ("train-1", "train-2")
-"""Held-out training-domain drives: these two together visit every cell."""
-HELD_OUT = replace(SESSION, seed=1, pursuit=replace(SESSION.pursuit, speed=0.9))
-HELD_OUT_OFFSET_M = 0.8
-"""A held-out drive runs 0.8 m left of the training drive's line, at 0.9 m/s (so its frames fall
-between the training frames' places), with another seed: another day on the same roads, never a
-split of one drive's near-duplicate consecutive frames."""
-
-
 DEEPVO_TRAINING = (("train-1", 1.0), ("train-2", 1.2), ("train-3", 0.8))
 """DeepVO's training sessions: (route, cruise speed m/s). Speeds differ so that the network must
 read the step length from the images (trained at 1.0 and 1.2 m/s only, it learned the yaw but
@@ -140,14 +131,20 @@ def deepvo_sessions() -> tuple[list[Session], list[Session]]:
     return [Session(r, (), replace(SESSION, speed=v)) for r, v in DEEPVO_TRAINING], [DEEPVO_HELD_OUT]
 
 
-def training_sessions() -> list[Session]:
-    """The training sessions (training domain): every training route once."""
-    return [Session(r) for r in TRAIN_ROUTES]
+PLACE_SESSION = replace(SESSION, rate_hz=2.0, camera=CameraConfig(width=320, height=240, fovy_deg=45.0))
+"""The place classifier's sessions: a frame every ~0.5 m at 1 m/s, 320 x 240 (the classifier
+area-resizes to its 128 x 96 input; at test time it takes the DSL session's 160 x 120 frames)."""
 
 
-def held_out_sessions() -> list[Session]:
-    """The held-out training-domain sessions (see HELD_OUT_OFFSET_M)."""
-    return [Session(r, (), HELD_OUT, HELD_OUT_OFFSET_M) for r in HELD_OUT_ROUTES]
+def place_classifier_sessions() -> tuple[list[Session], list[Session]]:
+    """(training, held-out) sessions of `tnr train place-classifier`: every training route on its
+    line and 0.7 m to its right (seed 2: the parallax of a lateral move, which no crop imitates:
+    one pass only gave held-out top-1 0.72, two 0.93); held out, each route 0.7 m to its left,
+    seed 1, a frame every ~2 m."""
+    train = [Session(r, (), PLACE_SESSION) for r in TRAIN_ROUTES]
+    train += [Session(r, (), replace(PLACE_SESSION, seed=2), offset_m=-0.7) for r in TRAIN_ROUTES]
+    held = [Session(r, (), replace(PLACE_SESSION, seed=1, rate_hz=0.5), offset_m=0.7) for r in TRAIN_ROUTES]
+    return train, held
 
 
 def true_shifted_cells(shifts: tuple[Perturbation, ...], grid: CellGrid, route: str = TEST_ROUTES[0]) -> np.ndarray:

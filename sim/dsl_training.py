@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.dsl_data import SCENE, Session, deepvo_sessions, held_out_sessions, record_session, training_sessions
+from sim.dsl_data import SCENE, Session, deepvo_sessions, place_classifier_sessions, record_session
 from sim.recorder import Sequence
 
 CACHE = Path("results/dsl/recordings")
@@ -87,7 +87,7 @@ def train_place_classifier(rest: list[str]) -> int:
 
     args, cache = _args_from_cli(tp.Args, rest, "tnr train place-classifier")
     t0 = time.perf_counter()
-    tr, ho = training_sessions(), held_out_sessions()
+    tr, ho = place_classifier_sessions()
     train_seqs, held_seqs = _record(tr, cache), _record(ho, cache)
     record_s = time.perf_counter() - t0
     grid = scenes.build(SCENE).cells
