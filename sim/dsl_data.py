@@ -33,13 +33,16 @@ TRAIN_ROUTES = ("train-1", "train-2", "train-3")
 TEST_ROUTES = ("test-1", "test-2")
 
 SESSION = RecordConfig(
-    rate_hz=4.0, camera=CameraConfig(width=160, height=120, fovy_deg=45.0),
+    rate_hz=4.0, camera=CameraConfig(width=320, height=240, fovy_deg=45.0),
     pursuit=PursuitConfig(lookahead=1.5, speed=1.0, omega_max=0.8, min_speed=0.1), control_hz=20.0,
     timeout_s=3600.0)
-"""How a session is recorded: 4 frames a second at 1 m/s cruise (a frame every ~0.25 m, what
-DeepVO was trained on), a 160 x 120 camera with a 45 deg vertical field of view, raw renders (no
-auto exposure: dusk stays dark), pure pursuit with a 1.5 m look-ahead. NCLT's Segway ran at
-~1-1.5 m/s."""
+"""How a test session is recorded: 4 frames a second at 1 m/s cruise (a frame every ~0.25 m, the
+rate DeepVO was trained at), the 320 x 240 navigation camera with a 45 deg vertical field of view
+(the place classifier's training camera; DeepVO gets each frame area-resized to its 160 x 120),
+raw renders (no auto exposure: dusk stays dark), pure pursuit with a 1.5 m look-ahead. NCLT's
+Segway ran at ~1-1.5 m/s."""
+DEEPVO_SESSION = replace(SESSION, camera=CameraConfig(width=160, height=120, fovy_deg=45.0))
+"""DeepVO's training sessions: as SESSION, at 160 x 120."""
 
 TEST_DOMAIN: tuple[CellShift, ...] = (
     CellShift(cells=("cell09", "cell10"), ground="snow", seed=11),
@@ -117,23 +120,23 @@ def record_session(session: Session, cache: Path | None = None, show_progress: b
     return seq
 
 
-DEEPVO_TRAINING = (("train-1", 1.0), ("train-2", 1.2), ("train-3", 0.8))
-"""DeepVO's training sessions: (route, cruise speed m/s). Speeds differ so that the network must
-read the step length from the images (trained at 1.0 and 1.2 m/s only, it learned the yaw but
-predicted the mean step: held-out dx error no better than the constant-velocity prior's)."""
-DEEPVO_HELD_OUT = Session("train-3", (), replace(SESSION, seed=2, max_frames=1200), offset_m=0.75, reverse=True)
+DEEPVO_TRAINING = (("train-1", 1.0), ("train-2", 1.2))
+"""DeepVO's training sessions: (route, cruise speed m/s). Adding train-3 at 0.8 m/s (so that the
+step length varies more) gave a worse network in one run (held-out t_rel 17.6 % against the
+prior's 19.8 %, against 9.9 % / 24.6 % without it): kept out."""
+DEEPVO_HELD_OUT = Session("train-3", (), replace(DEEPVO_SESSION, seed=2, max_frames=1200), offset_m=0.75,
+                          reverse=True)
 """DeepVO's held-out training-domain drive: train-3's loop backwards, 0.75 m to the side, at
 1.0 m/s, its first 1200 frames (~300 m: ~1000 segments of 50 m)."""
 
 
 def deepvo_sessions() -> tuple[list[Session], list[Session]]:
     """(training, held-out) sessions of `tnr train deepvo`."""
-    return [Session(r, (), replace(SESSION, speed=v)) for r, v in DEEPVO_TRAINING], [DEEPVO_HELD_OUT]
+    return [Session(r, (), replace(DEEPVO_SESSION, speed=v)) for r, v in DEEPVO_TRAINING], [DEEPVO_HELD_OUT]
 
 
-PLACE_SESSION = replace(SESSION, rate_hz=2.0, camera=CameraConfig(width=320, height=240, fovy_deg=45.0))
-"""The place classifier's sessions: a frame every ~0.5 m at 1 m/s, 320 x 240 (the classifier
-area-resizes to its 128 x 96 input; at test time it takes the DSL session's 160 x 120 frames)."""
+PLACE_SESSION = replace(SESSION, rate_hz=2.0)
+"""The place classifier's sessions: as SESSION (320 x 240), a frame every ~0.5 m at 1 m/s."""
 
 
 def place_classifier_sessions() -> tuple[list[Session], list[Session]]:

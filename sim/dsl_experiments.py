@@ -22,13 +22,14 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from nav.atomic import atomic_write
 from nav.cells import CellGrid
 from nav.diagnosis import FAULT, OK, UNDETERMINED, DiagnosisConfig, vo_diagnose_log, vpr_distance
 from nav.dsl import DSLConfig, DSLObserver
-from nav.ekf import DSLFilter, motion
+from nav.ekf import DSLFilter, motion, run_filter
 from nav.errors import ConfigError
 from sim import dsl_metrics
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, TEST_ROUTES, Session, record_session, true_shifted_cells, visited_cells
@@ -50,9 +51,13 @@ class DSLExperimentConfig:
     routes: tuple[str, ...] = TEST_ROUTES
     shifts: tuple[CellShift, ...] = TEST_DOMAIN
     session: RecordConfig = field(default_factory=lambda: SESSION)
-    dsl: DSLConfig = field(default_factory=lambda: DSLConfig(diagnosis=DiagnosisConfig(vpr_gate="innovation")))
-    """The online diagnoser. Default gate "innovation": DSL eq. (12) with Sigma = P flags most clean
-    fixes when VPR fixes are cell means (measured: 81 %); the table reports every gate."""
+    dsl: DSLConfig = field(default_factory=lambda: DSLConfig(diagnosis=DiagnosisConfig(vpr_gate="innovation"),
+                                                             gate_updates=True))
+    """The online diagnoser. Gate "innovation": DSL eq. (12) with Sigma = P flags most clean fixes
+    when VPR fixes are cell means (measured: 81 %); the table reports every gate. gate_updates:
+    a fix diagnosed faulty does not update the online EKF (else a run of wrong fixes from a
+    shifted cell drags the estimate tens of metres away and every later step is charged to the
+    wrong cell); the vanilla path of dsl-path is the replay with every fix."""
 
 
 @dataclass
@@ -70,12 +75,19 @@ class RouteRun:
 
 
 def networks(grid: CellGrid, image_size: tuple[int, int]):
-    """The shipped DeepVO and place classifier, checked against the district's grid and the
-    session camera (WeightsError naming the field and the fix otherwise)."""
+    """The shipped DeepVO (on its own camera size: frames are area-resized to it) and place
+    classifier (checked against the district's grid and the session camera `image_size`);
+    WeightsError naming the field and the fix otherwise."""
     from models import deepvo, place_classifier
 
-    return (deepvo.load_default(image_size=image_size, workspace=SCENE),
+    return (deepvo.load_default(workspace=SCENE),
             place_classifier.load_default(grid=grid, workspace=SCENE, image_size=image_size))
+
+
+def _for_vo(vo, image: np.ndarray) -> np.ndarray:
+    """The frame at DeepVO's camera size (area resize: the average of the pixels it covers)."""
+    w, h = vo.image_size
+    return image if image.shape[:2] == (h, w) else cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
 
 
 def run_route(route: str, config: DSLExperimentConfig, vo, vpc, cache: Path, show_progress: bool = True) -> RouteRun:
@@ -93,7 +105,7 @@ def run_route(route: str, config: DSLExperimentConfig, vo, vpc, cache: Path, sho
         cells.append(int(cell))
         return cell, probs
 
-    obs = DSLObserver(lambda frame: vo(frame.image), classify, vpc.table, grid, seq.base_pose[0], config.dsl)
+    obs = DSLObserver(lambda frame: vo(_for_vo(vo, frame.image)), classify, vpc.table, grid, seq.base_pose[0], config.dsl)
     with progress_bar(show_progress) as bar:
         task = bar.add_task(f"DSL on {route}", total=len(seq))
         for i in range(len(seq)):
@@ -184,11 +196,17 @@ def dead_reckoning(run: RouteRun) -> np.ndarray:
     return np.asarray(out)
 
 
+def vanilla_path(run: RouteRun, config: DSLConfig | None = None) -> np.ndarray:
+    """(N, 3) the vanilla deep SLAM: the EKF replayed over every VO increment and every VPR fix."""
+    config = config or DSLExperimentConfig().dsl
+    return run_filter(run.out["vo_increment"], run.out["vpr_xy"], run.gt[0], config.start_cov, config.ekf)[0]
+
+
 def path_rows(runs: list[RouteRun]) -> list[dict[str, Any]]:
     """One row per route: ATE (SE(2)-aligned RMSE, m) of the vanilla and the with-DSL EKF paths."""
     rows = []
     for r in runs:
-        van = dsl_metrics.ate_rmse(r.gt[:, :2], r.out["ekf_x"][:, :2])
+        van = dsl_metrics.ate_rmse(r.gt[:, :2], vanilla_path(r)[:, :2])
         dsl = dsl_metrics.ate_rmse(r.gt[:, :2], r.out["with_dsl_x"][:, :2])
         rows.append({"route": r.route, "ate_vanilla_m": van, "ate_dsl_m": dsl,
                      "ate_vo_only_m": dsl_metrics.ate_rmse(r.gt[:, :2], dead_reckoning(r)[:, :2]),
@@ -257,7 +275,7 @@ def path_figure(runs: list[RouteRun], grid: CellGrid, path: Path) -> None:
             ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=(1, 0.85, 0.85), edgecolor="none"))
         ax.plot(r.gt[:, 0], r.gt[:, 1], "k-", lw=1.2, label="ground truth")
         ax.plot(*dead_reckoning(r)[:, :2].T, ":", color="grey", lw=0.8, label="VO alone")
-        ax.plot(*r.out["ekf_x"][:, :2].T, "-", color="tab:red", lw=0.8, label="vanilla EKF")
+        ax.plot(*vanilla_path(r)[:, :2].T, "-", color="tab:red", lw=0.8, label="vanilla EKF")
         ax.plot(*r.out["with_dsl_x"][:, :2].T, "-", color="tab:blue", lw=0.8, label="with DSL")
         ax.set_aspect("equal")
         ax.set_title(f"{r.route} (shaded: shifted cells)", fontsize=9)

@@ -439,7 +439,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="tnr experiment", description=__doc__.splitlines()[0])
     from sim.dsl_experiments import COLUMNS as DSL_EXPERIMENTS
 
-    p.add_argument("name", choices=sorted(EXPERIMENTS) + sorted(DSL_EXPERIMENTS) + ["all"])
+    p.add_argument("name", choices=sorted(EXPERIMENTS) + sorted(DSL_EXPERIMENTS) + ["dsl", "all"],
+                   help="an experiment, `dsl` (the three DSL ones, sharing one run per test route) or `all`")
     p.add_argument("--out", type=Path, default=Path("results/experiments"))
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=None)
@@ -449,7 +450,7 @@ def main(argv: list[str] | None = None) -> int:
                         "write into another --out")
     args = p.parse_args(argv)
     overrides = parse_overrides(args.set)
-    names = list(EXPERIMENTS) + list(DSL_EXPERIMENTS) if args.name == "all" else [args.name]
+    names = {"all": list(EXPERIMENTS) + list(DSL_EXPERIMENTS), "dsl": list(DSL_EXPERIMENTS)}.get(args.name, [args.name])
     dsl = [n for n in names if n in DSL_EXPERIMENTS]
     if dsl and overrides:
         raise ConfigError("--set changes SSM-Nav scenario fields; the DSL experiments take their configuration "

@@ -21,7 +21,8 @@ def _run() -> RouteRun:
     ekf[:, 1] += 2.0  # vanilla 2 m off everywhere
     with_dsl = gt.copy()
     with_dsl[:, 1] += 0.5
-    out = {"map": m, "ekf_x": ekf, "with_dsl_x": with_dsl, "vo_increment": inc}
+    out = {"map": m, "ekf_x": ekf, "with_dsl_x": with_dsl, "vo_increment": inc,
+           "vpr_xy": np.full((len(x), 2), np.nan)}  # no fixes: the vanilla replay is the VO alone
     return RouteRun("synthetic", gt, out, cells, cells, np.array([False, True, True, False]),
                     np.array([True, True, True, False]), 0.0)
 
@@ -46,12 +47,13 @@ def test_path_rows_give_the_aligned_ate_of_both_paths_and_the_vo_alone():
 def test_path_rows_rank_a_path_with_a_smaller_excursion_better():
     run = _run()
     bump = (run.gt[:, 0] >= 30) & (run.gt[:, 0] < 60)
-    run.out["ekf_x"] = run.gt.copy()
-    run.out["ekf_x"][bump, 1] += 3.0
     run.out["with_dsl_x"] = run.gt.copy()
-    run.out["with_dsl_x"][bump, 1] += 1.0
+    run.out["with_dsl_x"][bump, 1] += 3.0
+    run.out["vo_increment"] = run.out["vo_increment"].copy()
+    run.out["vo_increment"][1:, 2] += 0.01  # the VO turns left by 0.6 deg a step: the vanilla replay curls away
     (row,) = path_rows([run])
     # unaligned RMS of a 3 m excursion over a third of the samples is 3 / sqrt(3); alignment only lowers it
-    assert 0.5 < row["ate_vanilla_m"] <= 3.0 / np.sqrt(3) + 1e-9
-    assert row["ate_dsl_m"] == pytest.approx(row["ate_vanilla_m"] / 3.0, rel=1e-6)  # the error scales linearly
-    assert row["reduction_pct"] == pytest.approx(100.0 * (1 - 1 / 3), rel=1e-6)
+    assert 0.5 < row["ate_dsl_m"] <= 3.0 / np.sqrt(3) + 1e-9
+    assert row["ate_vanilla_m"] > row["ate_dsl_m"]
+    assert row["ate_vanilla_m"] == pytest.approx(row["ate_vo_only_m"], rel=1e-6)  # no fixes: the same path
+    assert row["reduction_pct"] == pytest.approx(100.0 * (1 - row["ate_dsl_m"] / row["ate_vanilla_m"]))
