@@ -53,7 +53,7 @@ TEST_DOMAIN: tuple[CellShift, ...] = (
     CellShift(cells=("cell34",), ground="wet", ground_cover=0.8, cars_moved=0.5, seed=16),
     CellShift(cells=("cell04",), ground="snow", ground_cover=0.5, foliage="bare", seed=17),
 )
-"""The test domain: 10 of the district's 40 cells (25 %), every one visited by both test routes,
+"""The test domain: 9 of the district's 40 cells (22.5 %), every one visited by both test routes,
 shifted by one perturbation each group: snow (full, and half with bare trees), fallen leaves with
 autumn trees, construction sites with parked cars, dusk, trees and hedges and cars removed, a wet
 ground with cars moved. Severities are mixed on purpose: not every shift need age every network."""

@@ -182,6 +182,11 @@ def region_rows(runs: list[RouteRun]) -> list[dict[str, Any]]:
             s = dsl_metrics.cell_scores(getattr(m, f"shifted_{part}"), r.shifted_true, r.visited)
             row.update({f"{part}_precision": s["precision"], f"{part}_recall": s["recall"]})
         row["n_visited"] = int(r.visited.sum())
+        # the place classifier's top-1 on this test session, inside and outside the shifted cells
+        inside = r.shifted_true[np.clip(r.true_cell, 0, None)] & (r.true_cell >= 0)
+        hit = r.vpr_cell == r.true_cell
+        row["vpc_top1_shifted"] = float(hit[inside].mean()) if inside.any() else float("nan")
+        row["vpc_top1_unshifted"] = float(hit[~inside].mean()) if (~inside).any() else float("nan")
         rows.append(row)
     return rows
 
@@ -319,7 +324,7 @@ PAPER_TEXT = {
 COLUMNS = {
     "dsl-table1": ["module", "truth", "gate", "tp", "tn", "fp", "fn", "correct", "n"],
     "dsl-regions": ["route", "precision", "recall", "f1", "n_shifted_true", "n_shifted_found", "vo_precision",
-                    "vo_recall", "vpr_precision", "vpr_recall", "n_visited"],
+                    "vo_recall", "vpr_precision", "vpr_recall", "n_visited", "vpc_top1_shifted", "vpc_top1_unshifted"],
     "dsl-path": ["route", "ate_vanilla_m", "ate_dsl_m", "reduction_pct", "ate_vo_only_m", "length_m"],
 }
 

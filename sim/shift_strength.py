@@ -129,7 +129,7 @@ def district_cases() -> list[ShiftCase]:
              "2 construction sites": dict(construction=2), "dusk 0.8": dict(dusk=0.8)}
     cases = [ShiftCase(k, "district", "train-1", (CellShift(cells=cells, **kw),), spacing_m=2.0, recall_radius_m=2.0)
              for k, kw in kinds.items()]
-    cases.append(ShiftCase("DSL test domain (10 cells)", "district", "test-1", TEST_DOMAIN, spacing_m=2.0,
+    cases.append(ShiftCase("DSL test domain (9 cells)", "district", "test-1", TEST_DOMAIN, spacing_m=2.0,
                            recall_radius_m=2.0))
     return cases
 
