@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +27,7 @@ import numpy as np
 
 from nav.atomic import atomic_write
 from nav.cells import CellGrid
-from nav.diagnosis import FAULT, OK, UNDETERMINED, DiagnosisConfig, vo_diagnose_log, vpr_distance
+from nav.diagnosis import DiagnosisConfig, vo_diagnose_log, vpr_distance
 from nav.dsl import DSLConfig, DSLObserver
 from nav.ekf import DSLFilter, motion, run_filter
 from nav.errors import ConfigError
@@ -35,7 +35,7 @@ from sim import dsl_metrics
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, TEST_ROUTES, Session, record_session, true_shifted_cells, visited_cells
 from sim.perturb.outdoor import CellShift
 from sim.progress import progress_bar
-from sim.recorder import RecordConfig, Sequence
+from sim.recorder import RecordConfig
 
 # DSL Table I, percent
 TABLE1_PAPER = {"vo": {"tp": 69.0, "tn": 31.0, "fp": 0.0, "fn": 0.0, "correct": 100.0},

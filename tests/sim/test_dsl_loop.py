@@ -3,7 +3,6 @@ heavily shifted cell on the drive is found by the DSL map's VPR part, and the ce
 not. (The VO part is not asserted: with 30 m cells the VO diagnosis of DSL Sec. II-D compares
 start-to-goal distances against cell-mean fixes up to ~15 m off, and flags nearly every window at
 K_d = 5 m: see nav.diagnosis and the issue note.)"""
-from dataclasses import replace
 
 import numpy as np
 import pytest
