@@ -45,7 +45,6 @@ Camera frames are HxWx3 uint8 RGB of the camera the weights were trained with (`
 """
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -61,6 +60,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from nav.atomic import atomic_write
+from models.features import file_sha256, weights_digest
 from nav.errors import ConfigError, WeightsError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -271,23 +271,6 @@ def stack_pairs(x: torch.Tensor) -> torch.Tensor:
 
 
 # --- weights ---------------------------------------------------------------------------------
-def weights_digest(net: DeepVONet) -> str:
-    """sha256 over the state_dict's key names and float32 tensor bytes (file-format independent)."""
-    h = hashlib.sha256()
-    for key, value in net.state_dict().items():
-        h.update(key.encode())
-        h.update(value.detach().to(torch.float32).contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def round_to_storage(net: DeepVONet) -> DeepVONet:
     """Round the float weights to float16 and back in place: the values the weight file stores (the
     file is half the size; evaluate after this so that the figures are the shipped file's)."""

@@ -87,8 +87,9 @@ def normalise(x: torch.Tensor) -> torch.Tensor:
     return (x - mean) / std
 
 
-def weights_digest(net: VGG16Features) -> str:
-    """sha256 over the state_dict's key names and float32 tensor bytes (file-format independent)."""
+def weights_digest(net: torch.nn.Module) -> str:
+    """sha256 over a network's state_dict key names and float32 tensor bytes (file-format
+    independent); every shipped network (features, DeepVO) is named by it."""
     h = hashlib.sha256()
     for key, value in net.state_dict().items():
         h.update(key.encode())

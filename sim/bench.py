@@ -48,7 +48,8 @@ def dsl_speed(steps: int = 3000, frames: int = 50) -> dict:
     """The DSL diagnoser's costs: `diagnoser_ms_per_step` (the observer's EKF and both diagnoses
     with the networks' outputs replayed, median over a synthetic `steps`-step drive of 0.15 m steps
     through a 30 m grid, a wrong cell every 40th step), and the shipped networks' `deepvo_ms` and
-    `vpc_ms` per 160 x 120 frame (medians over `frames` frames; None with the reason when the
+    `vpc_ms` per frame at each network's camera size (DeepVO 160 x 120, the classifier 320 x 240;
+    medians over `frames` frames; None with the reason when the
     weights are missing)."""
     from nav.cells import CellGrid
     from nav.dsl import DSLObserver
@@ -74,17 +75,16 @@ def dsl_speed(steps: int = 3000, frames: int = 50) -> dict:
         obs.telemetry()
         times.append((time.perf_counter() - t0) * 1e3)
     out: dict = {"diagnoser_ms_per_step": float(np.median(times)), "diagnoser_ms_p99": float(np.percentile(times, 99))}
-    frames_ = rng.integers(0, 255, (frames, 120, 160, 3), dtype=np.uint8)
     try:
         from models import deepvo, place_classifier
 
-        vo = deepvo.load_default(image_size=(160, 120))
-        vpc = place_classifier.load_default(image_size=(160, 120))
+        nets = {"deepvo_ms": deepvo.load_default(), "vpc_ms": place_classifier.load_default()}
     except Exception as exc:  # the weights are made by `tnr train deepvo | place-classifier`
         return {**out, "deepvo_ms": None, "vpc_ms": None, "networks_missing": str(exc)}
-    for name, net in (("deepvo_ms", vo), ("vpc_ms", vpc)):
+    for name, net in nets.items():  # each at its own camera size
+        w, h = net.image_size
         t = []
-        for f in frames_:
+        for f in rng.integers(0, 255, (frames, h, w, 3), dtype=np.uint8):
             t0 = time.perf_counter()
             net(f)
             t.append((time.perf_counter() - t0) * 1e3)

@@ -32,6 +32,7 @@ from nav.dsl import DSLConfig, DSLObserver
 from nav.ekf import DSLFilter, motion, run_filter
 from nav.errors import ConfigError
 from sim import dsl_metrics
+from sim.experiments import _commit
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, TEST_ROUTES, Session, record_session, true_shifted_cells, visited_cells
 from sim.perturb.outdoor import CellShift
 from sim.progress import progress_bar
@@ -327,16 +328,6 @@ COLUMNS = {
                     "vo_recall", "vpr_precision", "vpr_recall", "n_visited", "vpc_top1_shifted", "vpc_top1_unshifted"],
     "dsl-path": ["route", "ate_vanilla_m", "ate_dsl_m", "reduction_pct", "ate_vo_only_m", "length_m"],
 }
-
-
-def _commit() -> str:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def run(names: list[str], out_dir: Path = Path("results/experiments"), config: DSLExperimentConfig | None = None,

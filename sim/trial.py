@@ -114,6 +114,9 @@ def run_trial(config: TrialConfig, extractor, out_dir: str | Path, teach_map_pat
     teach_map.npz into `out_dir`. Returns the summary."""
     out = Path(out_dir)
     t_start = time.perf_counter()
+    spec = scenes.build(config.scene, config.variant)
+    for p in config.teach_conditions + config.repeat_conditions:
+        p.check(spec)  # a wrong region or cell name fails now, not after the teach run
     if teach_map_path is not None:
         teach_map = TeachMap.load(teach_map_path, extractor=extractor.identity)
         teach_wall = 0.0

@@ -13,6 +13,7 @@ from nav.types import Frame, Pose2D
 if TYPE_CHECKING:  # pragma: no cover
     from dm_control import mjcf
 
+    from scenes.spec import SceneSpec
     from sim.world import World
 
 
@@ -31,6 +32,10 @@ class Perturbation:
 
     def on_observe(self, frame: Frame, rng: np.random.Generator) -> Frame:
         return frame
+
+    def check(self, scene: SceneSpec) -> None:
+        """Raise ConfigError, naming the field, when the perturbation names places `scene` lacks;
+        called before a trial starts, so a typo costs no teach run."""
 
     def changed_rects(self, world: World) -> list[tuple[float, float, float, float]]:
         """Ground truth, for the metrics only (never shown to nav/): floor-plan rectangles

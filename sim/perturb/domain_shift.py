@@ -248,11 +248,14 @@ class DomainShift(Perturbation):
         """The selected regions' rectangles, or None for the whole scene."""
         if not self.regions:
             return None
-        known = world.scene.regions
+        self.check(world.scene)
+        return [tuple(world.scene.regions[r]) for r in self.regions]
+
+    def check(self, scene) -> None:
+        known = scene.regions
         for r in self.regions:
-            _require(r in known, self, "regions", r, f"is not a region of scene {world.scene.name!r}: choose from "
+            _require(r in known, self, "regions", r, f"is not a region of scene {scene.name!r}: choose from "
                                                      f"{', '.join(sorted(known)) or '(none)'}")
-        return [tuple(known[r]) for r in self.regions]
 
     @staticmethod
     def _inside(xy: np.ndarray, rects) -> bool:

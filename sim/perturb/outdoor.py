@@ -166,11 +166,18 @@ class CellShift(Perturbation):
             _require(c in known, self, "cells", c, f"is not a cell of the {_SCENE} scene: choose from "
                                                    f"{', '.join(sorted(known))}")
 
+    def _check_scene(self, name: str) -> None:
+        _require(name == _SCENE, self, "cells", list(self.cells),
+                 f"name cells of the {_SCENE} scene: scene model {name!r} has no place cells (use "
+                 f"domain-shift with regions there)")
+
+    def check(self, scene) -> None:
+        self._check_scene(scene.name)
+        self._check_cells(cell_regions())
+
     # --- on_build: the whole shift, on the MJCF ---------------------------------------------------
     def on_build(self, root, robot_root, rng) -> None:
-        _require(root.model == _SCENE, self, "cells", list(self.cells),
-                 f"name cells of the {_SCENE} scene: scene model {root.model!r} has no place cells (use "
-                 f"domain-shift with regions there)")
+        self._check_scene(root.model)
         regions = cell_regions()
         self._check_cells(regions)
         tag = self._tag

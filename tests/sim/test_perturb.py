@@ -415,3 +415,12 @@ def test_every_perturbation_is_registered_under_its_scenario_name():
     assert {k: v for k, v in PERTURBATIONS.items() if v.__module__.startswith("sim.perturb.")} == {
         "lighting": Lighting, "domain-shift": DomainShift, "camera": CameraEffects, "odometry": OdometryError,
         "sideways-push": SidewaysPush, "start-pose": StartPose, "kidnap": Kidnap, "cell-shift": CellShift}
+
+
+def test_a_wrong_region_name_fails_before_the_teach_run(tmp_path):
+    from sim.trial import TrialConfig, run_trial
+
+    config = TrialConfig(variant="short", repeat_conditions=(DomainShift(regions=("nowhere",), floor="snow"),))
+    with pytest.raises(ConfigError, match="domain-shift.regions is not a region of scene 'lab'"):
+        run_trial(config, extractor=None, out_dir=tmp_path / "run")  # no extractor: nothing may run
+    assert not (tmp_path / "run").exists()
