@@ -21,10 +21,13 @@ resize to softmax, batch 1, 1 torch thread, the three back to back on the shared
   | input   | district, 40 cells, 2000 steps     | campus, 20 m cells, 300 steps | ms / call |
   |---------|------------------------------------|-------------------------------|-----------|
   | 96x72   | 0.902 (near border 0.71)           | 0.837                         | 3.4       |
-  | 128x96  | 0.928 (near border 0.75), shipped  | 0.864                         | 5.2       |
+  | 128x96  | 0.928 (near border 0.75)           | 0.864                         | 5.2       |
   | 160x120 | 0.928 (near border 0.74)           | 0.825                         | 6.8       |
 
-128x96: the accuracy of 160x120 at three quarters of its cost (manifest: input_size_tradeoff).
+(district: the forward drives only.) 128x96: the accuracy of 160x120 at three quarters of its
+cost. The shipped weights are 128x96 trained by `tnr train place-classifier` on both directions
+of every training route, 3000 steps: held-out top-1 0.948 (near border 0.81) on held-out drives in
+both directions (manifest: "place_classifier").
 
 `PlaceClassifier(image) -> (cell, probs)` is what the diagnoser calls; its `identity` (name,
 input size, camera size, grid, workspace, sha256) is what a diagnosis log stores. Weights

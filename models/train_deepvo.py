@@ -88,6 +88,13 @@ class Args:
     """Weight of eq. (3) on the poses relative to the sub-sequence's first frame (0: increments only)."""
     flip: bool = True
     """Mirror half the sub-sequences left-right, labels (dx, -dy, -dyaw)."""
+    strides: tuple[int, ...] = (1,)
+    """Frame strides a sub-sequence is drawn at (uniformly per sub-sequence): stride k pairs frames
+    k apart, so the steps are k times longer, as at 1/k of the frame rate or k times the speed.
+    (1,): the recorded rate only. Several strides make the step length vary, meant to make the
+    network measure it instead of learning the mean step (with (1,) it did not: held-out dx RMSE
+    0.0232 m against the constant prior's 0.0228 m). Measured, (1, 2): worse (held-out t_rel 38.2 %,
+    dx RMSE 0.115 m: it learned the mixture's mean step); manifest "rejected_runs"."""
     brightness: float = 0.2
     """Brightness gain per sub-sequence, exp(U(-b, b)) (0: off)."""
     input_size: tuple[int, int] = DeepVOConfig.input_size
@@ -168,11 +175,15 @@ def flip_labels(labels: torch.Tensor) -> torch.Tensor:
 
 def make_batch(data: _Prepared, starts: np.ndarray, seq_len: int, args: Args,
                gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, L, 6, h, w) augmented frame pairs and (B, L, 3) increment labels for the windows `starts`."""
+    """(B, L, 6, h, w) augmented frame pairs and (B, L, 3) increment labels for the windows `starts`
+    (each drawn at one of `args.strides`; `windows` must leave room for the largest)."""
     xs, ys = [], []
     for d, s in starts:
-        x = to_input(torch.from_numpy(data.frames[d][s:s + seq_len + 1]))  # (L+1, 3, h, w)
-        y = torch.from_numpy(data.labels[d][s:s + seq_len])
+        k = args.strides[int(torch.randint(len(args.strides), (), generator=gen))] if len(args.strides) > 1 \
+            else args.strides[0]
+        x = to_input(torch.from_numpy(data.frames[d][s:s + k * seq_len + 1:k]))  # (L+1, 3, h, w)
+        y = torch.from_numpy(data.labels[d][s:s + seq_len] if k == 1 else
+                             vo_metrics.increments(data.poses[d][s:s + k * seq_len + 1:k]).astype(np.float32))
         if args.brightness > 0:
             gain = math.exp(float(torch.empty(()).uniform_(-args.brightness, args.brightness, generator=gen)))
             x = ((x + 0.5) * gain).clamp_(0.0, 1.0) - 0.5
@@ -183,9 +194,12 @@ def make_batch(data: _Prepared, starts: np.ndarray, seq_len: int, args: Args,
     return torch.stack(xs), torch.stack(ys)
 
 
-def label_stats(data: _Prepared, flip: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and std of the training increments (with flip, dy and dyaw are symmetric: mean 0)."""
-    y = np.concatenate(data.labels).astype(np.float64)
+def label_stats(data: _Prepared, flip: bool, strides: Sequence[int] = (1,)) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std of the training increments at `strides`, each stride weighted equally (with
+    flip, dy and dyaw are symmetric: mean 0)."""
+    per = [np.concatenate([vo_metrics.increments(p[::k]) for p in data.poses]) for k in strides]
+    n = min(len(a) for a in per)
+    y = np.concatenate([a[:n] if len(strides) > 1 else a for a in per]).astype(np.float64)
     mean, std = y.mean(0), y.std(0)
     if flip:
         mean[1:] = 0.0
@@ -238,7 +252,7 @@ def fit(net: DeepVONet, data: _Prepared, args: Args, on_step=None) -> dict[str, 
     re-planned once to the steps that fit (flagged: such a run depends on the machine's speed)."""
     rng = np.random.default_rng([args.seed, 11])
     gen = torch.Generator().manual_seed(args.seed + 1)
-    wins = windows(data, args.seq_len)
+    wins = windows(data, args.seq_len * max(args.strides))
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     plan = {"total": max(2, args.steps)}
 
@@ -297,7 +311,7 @@ def recalibrate(net: DeepVONet, data: _Prepared, args: Args, rng: np.random.Gene
     for m in bns:
         m.reset_running_stats()
         m.momentum = None  # cumulative average
-    plain = replace(args, flip=False, brightness=0.0)
+    plain = replace(args, flip=False, brightness=0.0, strides=(1,))  # the statistics of inference: stride 1
     wins = windows(data, args.seq_len)
     net.train()
     with torch.no_grad():
@@ -349,7 +363,9 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
     try:
         data = prepare(train_drives, args.input_size, "training drive")
         held = prepare(heldout_drives, args.input_size, "held-out drive")
-        mean, std = label_stats(data, args.flip)
+        if not args.strides or min(args.strides) < 1:
+            raise ConfigError(f"deepvo field 'strides' = {args.strides!r}: give frame strides >= 1, e.g. 1,2")
+        mean, std = label_stats(data, args.flip, args.strides)
         prior = np.concatenate(data.labels).astype(np.float64).mean(0)  # the constant-velocity prior
         config = DeepVOConfig(input_size=args.input_size, widths=args.widths, hidden=args.hidden,
                               lstm_layers=args.lstm_layers, dropout=args.dropout,

@@ -59,8 +59,9 @@ class Args:
     """Width of the head's hidden layer (0: a single linear layer on the pooled conv5_2)."""
     dropout: float = 0.3
     """Dropout before each linear layer of the head."""
-    steps: int = 2000
-    """Optimiser steps (batches): ~5 passes over the district's 11.9k training frames."""
+    steps: int = 3000
+    """Optimiser steps (batches of 32): ~4 passes over the district's 23.9k training frames (both
+    directions of every training route)."""
     batch_size: int = 32
     """Frames per batch, drawn class-balanced."""
     lr: float = 1e-3
@@ -84,7 +85,7 @@ class Args:
     a 2-D augmentation cannot imitate."""
     border_m: float = 3.0
     """Held-out frames within this distance (m) of a line between cells count as near-border."""
-    max_minutes: float = 25.0
+    max_minutes: float = 45.0
     """Stop training after this much wall time (the manifest flags a stopped run)."""
     threads: int = 1
     """torch threads while training (the machines are shared)."""

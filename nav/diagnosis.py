@@ -28,7 +28,9 @@ Readings of the paper, each marked at its line:
     fixes look inconsistent). So a run of wrong fixes also makes the VO look faulty there.
   * Measured limit (tests/nav/test_diagnosis.py): with the paper's 30 m cells a cell-mean fix is up
     to ~15 m from the robot, more than K_d = 5 m, and the VO diagnosis flags ~88 % of the steps of a
-    clean VO; with 10 m cells it flags none and finds a 1.5x drift.
+    clean VO; with 10 m cells it flags none and finds a 1.5x drift. With 30 m cells, a slack for
+    the fixes' resolution (`vo_slack_m`, not the paper's) over longer windows (K_t = 200 m) flags
+    none of a clean VO and finds a 1.5x drift: the experiments' setting.
 The diagnoser does not own the EKF (ARCHITECTURE.md's step(vo, vpr) -> (state, cov, flags)): the
 DSL observer (nav/dsl.py) runs the EKF and hands the diagnoser its prior each step.
 """
@@ -45,7 +47,8 @@ from nav.cells import CellGrid
 from nav.ekf import mahalanobis, motion
 from nav.errors import ConfigError
 
-VprGate = Literal["mahalanobis", "euclidean", "innovation"]
+VprGate = Literal["mahalanobis", "euclidean", "innovation", "consensus"]
+VoReference = Literal["all", "accepted"]
 Membership = Literal["inside", "endpoints"]
 StepRule = Literal["any", "both"]
 MapCell = Literal["ekf", "vpr"]
@@ -65,7 +68,20 @@ class DiagnosisConfig:
     "mahalanobis" (default, eq. (12) literally): sqrt(r^T P_xy^-1 r), r = fix - EKF position, P_xy
     the prior's position block, against K_d unitless. With a confident filter (P_xy << R) this
     flags most clean fixes. "euclidean": |r| in metres against K_d m (the "(m)" reading).
-    "innovation" (not the paper's): sqrt(r^T (P_xy + R)^-1 r), the standard chi gate, against K_d."""
+    "innovation" (not the paper's): sqrt(r^T (P_xy + R)^-1 r), the standard chi gate, against K_d.
+    "consensus" (not the paper's): sqrt(r^T R^-1 r) with r = fix - the median of the fixes of the
+    last `consensus_m` m carried to this step by the VO (`ConsensusGate`), against K_d: the same
+    5-sigma test, but against a reference the EKF's own errors cannot move. Gated against the EKF,
+    a run of wrong fixes that the filter once followed makes every later right fix look wrong and
+    the gated EKF never recovers (measured: test-2, 200 m off for the last 1.5 km)."""
+    consensus_m: float = 50.0
+    """The "consensus" gate's window, m of VO distance (the paper's K_t: one sub-trajectory)."""
+    consensus_min: int = 20
+    """Fixes the "consensus" gate needs in its window; with fewer it gates like "innovation"."""
+    vo_reference: VoReference = "all"
+    """Which fixes the VO diagnosis compares the VO with: "all" valid fixes (default: the paper says
+    nothing) or only those the VPR diagnosis "accepted" (not the paper's: a fix already diagnosed
+    wrong is no reference; with "all", a shifted cell's wrong fixes make a healthy VO look faulty)."""
     K_t: float = 50.0
     """VO diagnosis period and sub-trajectory length, m of VO distance (DSL: K_t = 50 m)."""
     K_w: int = 10
@@ -84,6 +100,13 @@ class DiagnosisConfig:
     majority vote, so isolated false alarms in a healthy cell do not mark it (the paper gives none)."""
     min_steps: int = 10
     """Decided steps a cell needs before it can be declared shifted (a cell merely grazed is not judged)."""
+    vo_slack_m: float = 0.0
+    """Metres of each pair's inconsistency |d_VO - d_VPR| that the VPR fixes' own resolution explains,
+    subtracted (floored at 0) before the median: score = median(max(0, |d_VO - d_VPR| - vo_slack_m)).
+    0 (default) is DSL Sec. II-D as printed. Not the paper's: with 30 m cells a cell-mean fix is a
+    ~8.7 m-std estimate of the position (EKFConfig.vpr_std_m = 30 / sqrt(12)), so d_VPR of a pair
+    is off by ~sqrt(2) x 8.7 = 12.2 m rms for a perfect VO, and with slack 0 a perfect VO is
+    flagged on most of its steps. `slack_for(vpr_std_m, z)` gives z standard deviations of that error."""
     map_cell: MapCell = "ekf"
     """Which cell a step is charged to: "ekf" (the prior estimate's cell: where the robot is, as
     DSL localises the region the robot drives through, and independent of the VPR under test) or
@@ -91,19 +114,30 @@ class DiagnosisConfig:
 
     def __post_init__(self) -> None:
         for name, kind in (("vpr_gate", VprGate), ("membership", Membership), ("step_rule", StepRule),
-                           ("map_cell", MapCell)):
+                           ("map_cell", MapCell), ("vo_reference", VoReference)):
             if getattr(self, name) not in get_args(kind):
                 raise ConfigError(f"diagnosis field '{name}' = {getattr(self, name)!r}: use one of {get_args(kind)}")
         for name in ("K_d", "K_t"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"diagnosis field '{name}' = {v!r}: must be a finite number > 0 (paper: 5, 50)")
-        for name, lo in (("K_w", 1), ("min_steps", 0)):
+        if not (isinstance(self.vo_slack_m, (int, float)) and math.isfinite(self.vo_slack_m) and self.vo_slack_m >= 0):
+            raise ConfigError(f"diagnosis field 'vo_slack_m' = {self.vo_slack_m!r}: must be a finite number >= 0 m "
+                              "(0: the paper's)")
+        if not (isinstance(self.consensus_m, (int, float)) and math.isfinite(self.consensus_m) and self.consensus_m > 0):
+            raise ConfigError(f"diagnosis field 'consensus_m' = {self.consensus_m!r}: must be a finite number > 0 m")
+        for name, lo in (("K_w", 1), ("min_steps", 0), ("consensus_min", 1)):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= lo):
                 raise ConfigError(f"diagnosis field '{name}' = {v!r}: must be an integer >= {lo}")
         if not (isinstance(self.shift_fraction, (int, float)) and 0 < self.shift_fraction <= 1):
             raise ConfigError(f"diagnosis field 'shift_fraction' = {self.shift_fraction!r}: must be in (0, 1]")
+
+
+def slack_for(vpr_std_m: float, z: float = 2.0) -> float:
+    """`DiagnosisConfig.vo_slack_m` for VPR fixes of isotropic std `vpr_std_m` (m): z standard
+    deviations of the error of a distance between two independent fixes, z sqrt(2) vpr_std_m."""
+    return float(z * math.sqrt(2.0) * vpr_std_m)
 
 
 def vpr_distance(z: np.ndarray, x: np.ndarray, P: np.ndarray, R: np.ndarray | None, gate: VprGate) -> float:
@@ -114,6 +148,8 @@ def vpr_distance(z: np.ndarray, x: np.ndarray, P: np.ndarray, R: np.ndarray | No
         return math.nan
     if gate == "euclidean":
         return float(math.hypot(z[0] - x[0], z[1] - x[1]))
+    if gate == "consensus":  # the reference x is the consensus (ConsensusGate): only R weighs the residual
+        return mahalanobis(z, x[:2], R)
     if gate == "mahalanobis":
         return mahalanobis(z, x[:2], P[:2, :2])  # DSL eq. (12), Sigma = P (prior)
     return mahalanobis(z, x[:2], P[:2, :2] + R)
@@ -129,9 +165,10 @@ def _pairs(K_w: int, membership: Membership) -> tuple[np.ndarray, np.ndarray, np
 
 
 def waypoint_scores(vo_xy: np.ndarray, ref_xy: np.ndarray, ref_cell: np.ndarray | None,
-                    membership: Membership = "inside") -> np.ndarray:
-    """Score (m) of each of the K_w + 1 waypoints of one window: the median of |d_VO - d_ref| over
-    the informative pairs it belongs to; NaN when it belongs to none (undetermined).
+                    membership: Membership = "inside", slack_m: float = 0.0) -> np.ndarray:
+    """Score (m) of each of the K_w + 1 waypoints of one window: the median of
+    max(0, |d_VO - d_ref| - slack_m) over the informative pairs it belongs to; NaN when it belongs
+    to none (undetermined).
 
     vo_xy, ref_xy: (K_w + 1, 2) VO dead-reckoning and reference (VPR) positions, m; a NaN ref row
     drops its pairs. ref_cell: (K_w + 1,) cells; pairs with equal cells >= 0 are skipped; None: no skip."""
@@ -143,7 +180,7 @@ def waypoint_scores(vo_xy: np.ndarray, ref_xy: np.ndarray, ref_cell: np.ndarray 
     if ref_cell is not None:
         c = np.asarray(ref_cell)
         bad |= (c[i] == c[j]) & (c[i] >= 0)  # DSL Sec. II-D: same place class at both ends
-    incons = np.where(member & ~bad, np.abs(d_vo - d_ref), np.nan)
+    incons = np.where(member & ~bad, np.maximum(np.abs(d_vo - d_ref) - slack_m, 0.0), np.nan)
     # A median per row ignoring NaN without np.nanmedian's all-NaN warnings: NaN sorts last.
     srt = np.sort(incons, axis=1)
     n = np.sum(np.isfinite(srt), axis=1)
@@ -225,7 +262,7 @@ class VODiagnoser:
         wp_steps = np.array([w[0] for w in self._wps])
         cells = np.array([w[4] for w in self._wps]) if cfg.skip_same_cell else None
         scores = waypoint_scores(np.array([w[2] for w in self._wps]), np.array([w[3] for w in self._wps]),
-                                 cells, cfg.membership)
+                                 cells, cfg.membership, cfg.vo_slack_m)
         seg = segment_decisions(scores, cfg.K_d, cfg.step_rule)
         first, last = self._first_undecided, int(wp_steps[-1])
         # step k in (wp_j, wp_j+1] belongs to segment j; the run's first step to segment 0
@@ -267,18 +304,57 @@ class StepFlags:
     vo_decisions: list[VODecision]
 
 
+class ConsensusGate:
+    """The reference of the "consensus" VPR gate: the fixes of the last `window_m` m of VO distance,
+    each carried to the current step by the VO's own motion since it was taken (dead reckoning,
+    rotated into the world by the EKF heading), and their coordinate-wise median. Every valid fix
+    enters, whatever its verdict, so the reference never depends on earlier decisions."""
+
+    def __init__(self, window_m: float, min_fixes: int) -> None:
+        self.window_m, self.min_fixes = window_m, min_fixes
+        self._pose = np.zeros(3)  # VO dead reckoning in its own frame
+        self._s = 0.0
+        self._fixes: list[tuple[float, np.ndarray, np.ndarray]] = []  # (VO distance, VO xy, fix xy)
+
+    def step(self, increment: np.ndarray | None) -> None:
+        """Advance by the VO increment into this step (None: no motion known)."""
+        if increment is not None:
+            u = np.asarray(increment, dtype=float)
+            if np.all(np.isfinite(u)):
+                self._pose = motion(self._pose, u)
+                self._s += math.hypot(float(u[0]), float(u[1]))
+        while self._fixes and self._s - self._fixes[0][0] > self.window_m:
+            self._fixes.pop(0)
+
+    def reference(self, world_yaw: float) -> np.ndarray | None:
+        """The median carried fix (x, y) m for the robot now, or None with fewer than min_fixes."""
+        if len(self._fixes) < self.min_fixes:
+            return None
+        rot = float(world_yaw) - float(self._pose[2])  # VO frame -> world
+        c, s = math.cos(rot), math.sin(rot)
+        d = self._pose[:2] - np.array([f[1] for f in self._fixes])  # VO displacement since each fix
+        carried = np.array([f[2] for f in self._fixes]) + d @ np.array([[c, s], [-s, c]])
+        return np.median(carried, axis=0)
+
+    def add(self, fix: np.ndarray) -> None:
+        """Remember this step's valid fix (after it was judged)."""
+        self._fixes.append((self._s, self._pose[:2].copy(), np.asarray(fix, dtype=float).copy()))
+
+
 class Diagnoser:
     """Both DSL diagnoses, step by step, and the per-step record the DSL map is built from.
 
-    obs_cov: the EKF's R (2 x 2, m^2), needed by the "innovation" gate only."""
+    obs_cov: the EKF's R (2 x 2, m^2), needed by the "innovation" and "consensus" gates."""
 
     def __init__(self, config: DiagnosisConfig = DiagnosisConfig(), obs_cov: np.ndarray | None = None) -> None:
-        if config.vpr_gate == "innovation" and obs_cov is None:
-            raise ConfigError("diagnosis: vpr_gate 'innovation' needs the EKF's observation covariance: "
+        if config.vpr_gate in ("innovation", "consensus") and obs_cov is None:
+            raise ConfigError(f"diagnosis: vpr_gate {config.vpr_gate!r} needs the EKF's observation covariance: "
                               "pass obs_cov=EKFConfig(...).R")
         self.config = config
         self._R = None if obs_cov is None else np.asarray(obs_cov, dtype=float)
         self.vo = VODiagnoser(config)
+        self._consensus = ConsensusGate(config.consensus_m, config.consensus_min) \
+            if config.vpr_gate == "consensus" else None
         self._rec: dict[str, list] = {k: [] for k in RECORD_KEYS}
 
     def step(self, vo_increment: np.ndarray | None, vpr_cell: int, vpr_xy: np.ndarray,
@@ -289,10 +365,18 @@ class Diagnoser:
         cfg, rec = self.config, self._rec
         xy = np.asarray(vpr_xy, dtype=float)
         invalid = vpr_cell < 0 or not np.all(np.isfinite(xy))
-        d = math.nan if invalid else vpr_distance(xy, ekf_state, ekf_cov, self._R, cfg.vpr_gate)
+        gate, ref = cfg.vpr_gate, np.asarray(ekf_state, dtype=float)
+        if self._consensus is not None:
+            self._consensus.step(None if vo_invalid else vo_increment)
+            c = self._consensus.reference(float(ref[2]))
+            gate, ref = ("consensus", np.array([c[0], c[1], ref[2]])) if c is not None else ("innovation", ref)
+        d = math.nan if invalid else vpr_distance(xy, ref, ekf_cov, self._R, gate)
         fault = invalid or d > cfg.K_d  # DSL eq. (12): fault if d(k) > K_d; an unusable fix is a fault too
-        decisions = self.vo.step(None if vo_invalid else vo_increment, xy if not invalid else np.full(2, np.nan),
-                                 None if invalid else vpr_cell)
+        if self._consensus is not None and not invalid:
+            self._consensus.add(xy)
+        use = not invalid and not (cfg.vo_reference == "accepted" and fault)
+        decisions = self.vo.step(None if vo_invalid else vo_increment, xy if use else np.full(2, np.nan),
+                                 vpr_cell if use else None)
         rec["d_vpr"].append(d)
         rec["vpr_fault"].append(fault)
         rec["vpr_invalid"].append(invalid)

@@ -45,15 +45,17 @@ def render_ms(config: TrialConfig, n: int = 50) -> float:
 
 
 def dsl_speed(steps: int = 3000, frames: int = 50) -> dict:
-    """The DSL diagnoser's costs: `diagnoser_ms_per_step` (the observer's EKF and both diagnoses
-    with the networks' outputs replayed, median over a synthetic `steps`-step drive of 0.15 m steps
+    """The DSL diagnoser's costs: `diagnoser_ms_per_step` (the observer's EKF and both diagnoses as
+    `tnr experiment dsl` runs them; `diagnoser_paper_config_ms_per_step` with the paper's defaults;
+    the networks' outputs replayed, median over a synthetic `steps`-step drive of 0.15 m steps
     through a 30 m grid, a wrong cell every 40th step), and the shipped networks' `deepvo_ms` and
     `vpc_ms` per frame at each network's camera size (DeepVO 160 x 120, the classifier 320 x 240;
     medians over `frames` frames; None with the reason when the
     weights are missing)."""
     from nav.cells import CellGrid
-    from nav.dsl import DSLObserver
+    from nav.dsl import DSLConfig, DSLObserver
     from nav.types import Frame, Odometry
+    from sim.dsl_experiments import DSLExperimentConfig
 
     grid = CellGrid((-120.0, -75.0), (8, 5))
     rng = np.random.default_rng(0)
@@ -64,17 +66,23 @@ def dsl_speed(steps: int = 3000, frames: int = 50) -> dict:
     table = np.array([grid.centre(c) for c in range(grid.n_cells)])
     k = {"i": 0}
     image = np.zeros((120, 160, 3), np.uint8)
-    obs = DSLObserver(lambda f: np.array([0.15, 0.0, 0.01]), lambda f: (int(cells[k["i"]]), None), table, grid,
-                      np.array([xy[0, 0], xy[0, 1], yaw[0]]))
-    times = []
-    for i in range(steps):
-        k["i"] = i
-        f = Frame(0.5 * i, image, None, Odometry(0.15 * i, 0.0, 0.15, 0.0))
-        t0 = time.perf_counter()
-        obs.observe(f)
-        obs.telemetry()
-        times.append((time.perf_counter() - t0) * 1e3)
-    out: dict = {"diagnoser_ms_per_step": float(np.median(times)), "diagnoser_ms_p99": float(np.percentile(times, 99))}
+    def per_step(config: DSLConfig) -> list[float]:
+        obs = DSLObserver(lambda f: np.array([0.15, 0.0, 0.01]), lambda f: (int(cells[k["i"]]), None), table, grid,
+                          np.array([xy[0, 0], xy[0, 1], yaw[0]]), config)
+        times = []
+        for i in range(steps):
+            k["i"] = i
+            f = Frame(0.5 * i, image, None, Odometry(0.15 * i, 0.0, 0.15, 0.0))
+            t0 = time.perf_counter()
+            obs.observe(f)
+            obs.telemetry()
+            times.append((time.perf_counter() - t0) * 1e3)
+        return times
+
+    times = per_step(DSLExperimentConfig().dsl)  # the experiments' diagnosis: consensus gate, 200 m windows
+    paper = per_step(DSLConfig())
+    out: dict = {"diagnoser_ms_per_step": float(np.median(times)), "diagnoser_ms_p99": float(np.percentile(times, 99)),
+                 "diagnoser_paper_config_ms_per_step": float(np.median(paper))}
     try:
         from models import deepvo, place_classifier
 

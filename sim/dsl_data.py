@@ -140,13 +140,19 @@ PLACE_SESSION = replace(SESSION, rate_hz=2.0)
 
 
 def place_classifier_sessions() -> tuple[list[Session], list[Session]]:
-    """(training, held-out) sessions of `tnr train place-classifier`: every training route on its
-    line and 0.7 m to its right (seed 2: the parallax of a lateral move, which no crop imitates:
-    one pass only gave held-out top-1 0.72, two 0.93); held out, each route 0.7 m to its left,
-    seed 1, a frame every ~2 m."""
-    train = [Session(r, (), PLACE_SESSION) for r in TRAIN_ROUTES]
-    train += [Session(r, (), replace(PLACE_SESSION, seed=2), offset_m=-0.7) for r in TRAIN_ROUTES]
-    held = [Session(r, (), replace(PLACE_SESSION, seed=1, rate_hz=0.5), offset_m=0.7) for r in TRAIN_ROUTES]
+    """(training, held-out) sessions of `tnr train place-classifier`: every training route in both
+    directions, each on its line and 0.7 m to its right (seed 2: the parallax of a lateral move,
+    which no crop imitates: one pass only gave held-out top-1 0.72, two 0.93). Both directions,
+    because a cell seen one way looks nothing like the same cell seen the other way: trained on
+    the forward drives only, the classifier's top-1 on the test routes' unshifted cells was 0.59
+    and 0.53 (their north-south legs run against train-2's). Held out: each route in each
+    direction 0.7 m to its left, seed 1, a frame every ~2 m."""
+    train, held = [], []
+    for reverse in (False, True):
+        train += [Session(r, (), PLACE_SESSION, reverse=reverse) for r in TRAIN_ROUTES]
+        train += [Session(r, (), replace(PLACE_SESSION, seed=2), offset_m=-0.7, reverse=reverse) for r in TRAIN_ROUTES]
+        held += [Session(r, (), replace(PLACE_SESSION, seed=1, rate_hz=0.5), offset_m=0.7, reverse=reverse)
+                 for r in TRAIN_ROUTES]
     return train, held
 
 

@@ -25,6 +25,30 @@ def _record(sessions: list[Session], cache: Path) -> list[Sequence]:
     return [record_session(s, cache) for s in sessions]
 
 
+def _stacked(sessions: list[Session], cache: Path) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """Every session's frames and base poses stacked, recorded (or loaded) one at a time so that
+    only one recording besides the stack is in memory (the classifier's 12 training drives are
+    ~5.5 GB of 320 x 240 frames), and their descriptions."""
+    seqs = []
+    for s in sessions:  # first pass: record what is missing, learn the sizes
+        q = record_session(s, cache)
+        seqs.append((len(q), q.rgb.shape[1:]))
+        del q
+    shapes = {shape for _, shape in seqs}
+    if len(shapes) != 1:
+        raise ValueError(f"sessions recorded with different cameras {sorted(shapes)}: record them with one")
+    images = np.empty((sum(n for n, _ in seqs), *shapes.pop()), np.uint8)
+    poses, described, k = [], [], 0
+    for s in sessions:
+        q = record_session(s, cache)
+        images[k:k + len(q)] = q.rgb
+        k += len(q)
+        poses.append(q.base_pose)
+        described += _describe([q], [s])
+        del q
+    return images, np.concatenate(poses), described
+
+
 def _describe(seqs: list[Sequence], sessions: list[Session]) -> list[dict[str, Any]]:
     return [{"route": s.route, "offset_m": s.offset_m, "seed": s.config.seed, "frames": len(q),
              "metres": float(np.sum(np.linalg.norm(np.diff(q.base_pose[:, :2], axis=0), axis=1))),
@@ -88,13 +112,12 @@ def train_place_classifier(rest: list[str]) -> int:
     args, cache = _args_from_cli(tp.Args, rest, "tnr train place-classifier")
     t0 = time.perf_counter()
     tr, ho = place_classifier_sessions()
-    train_seqs, held_seqs = _record(tr, cache), _record(ho, cache)
+    train_x, train_p, train_d = _stacked(tr, cache)
+    held_x, held_p, held_d = _stacked(ho, cache)
     record_s = time.perf_counter() - t0
     grid = scenes.build(SCENE).cells
-    figures = tp.train(args, np.concatenate([s.rgb for s in train_seqs]), np.concatenate([s.base_pose for s in train_seqs]),
-                       np.concatenate([s.rgb for s in held_seqs]), np.concatenate([s.base_pose for s in held_seqs]),
+    figures = tp.train(args, train_x, train_p, held_x, held_p,
                        grid, SCENE, command=" ".join(["tnr train place-classifier"] + [shlex.quote(a) for a in rest]),
-                       data={"train": _describe(train_seqs, tr), "held_out": _describe(held_seqs, ho),
-                             "record_s": record_s})
+                       data={"train": train_d, "held_out": held_d, "record_s": record_s})
     print({k: figures[k] for k in ("held_out",) if k in figures})
     return 0

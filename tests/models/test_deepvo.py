@@ -140,6 +140,28 @@ def test_flip_mirrors_the_labels_of_a_mirrored_drive():
         assert torch.equal(x[b], want_x) and torch.allclose(y[b], want_y)
 
 
+def test_stride_two_pairs_frames_two_apart_with_their_composed_increment():
+    frames, poses = moving_texture(30, seed=4)
+    data = prepare([(frames, poses)], (64, 64))
+    args = Args(flip=False, brightness=0.0, seq_len=4, strides=(1, 2))
+    starts = np.array([[0, 3]] * 24)
+    x, y = make_batch(data, starts, 4, args, torch.Generator().manual_seed(0))
+    one, _ = make_batch(data, starts[:1], 4, replace(args, strides=(1,)), torch.Generator().manual_seed(0))
+    two, _ = make_batch(data, starts[:1], 4, replace(args, strides=(2,)), torch.Generator().manual_seed(0))
+    want = {1: vo_metrics.increments(poses[3:8]), 2: vo_metrics.increments(poses[3:12:2])}
+    seen = set()
+    for b in range(24):
+        k = 1 if torch.equal(x[b], one[0]) else 2
+        assert k == 1 or torch.equal(x[b], two[0])
+        np.testing.assert_allclose(y[b].numpy(), want[k], atol=1e-6)
+        seen.add(k)
+    assert seen == {1, 2}
+    assert float(want[2][:, 0].mean()) > 1.5 * float(want[1][:, 0].mean())  # the steps are longer
+    mean2 = label_stats(data, flip=False, strides=(1, 2))[0]
+    assert mean2[0] == pytest.approx(0.5 * (vo_metrics.increments(poses)[:14, 0].mean()
+                                            + vo_metrics.increments(poses[::2])[:, 0].mean()), rel=1e-9)
+
+
 def test_a_few_dozen_steps_learn_the_motion_of_a_moving_texture():
     # measured (seed 0): the held-out loss falls from 0.73 (the constant prior) to 0.085 in 40 steps;
     # with GroupNorm instead of BatchNorm it stays at 0.73, without the encoder skip into the head

@@ -2,13 +2,14 @@
 of injected VO drift and wrong VPR cells on a synthetic 600 m loop. `loop`, `increments`,
 `viewpoints` and `drive` are the synthetic drive the DSL observer's tests share."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from nav.cells import CellGrid
 from nav.diagnosis import (FAULT, OK, UNDETERMINED, Diagnoser, DiagnosisConfig, VODiagnoser, diagnose, dsl_map,
-                           segment_decisions, vo_diagnose_log, waypoint_scores)
+                           segment_decisions, slack_for, vo_diagnose_log, waypoint_scores)
 from nav.ekf import DSLFilter, EKFConfig
 from nav.errors import ConfigError
 
@@ -152,6 +153,92 @@ def test_vo_diagnosis_with_30m_cells_cannot_tell_a_clean_vo_from_a_drift():
     assert np.mean(diag.records()["vo_state"][d["s"] < 550.0] == FAULT) > 0.5
 
 
+def test_slack_is_subtracted_from_each_pair_before_the_median():
+    vo = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])
+    ref = np.array([[0.0, 0.0], [10.0, 0.0], [30.0, 0.0]])
+    # pairs |d_VO - d_ref| = 0, 10, 10; slack 4: 0, 6, 6; slack 12: all 0
+    np.testing.assert_allclose(waypoint_scores(vo, ref, None, "inside", slack_m=4.0), [3.0, 6.0, 6.0])
+    np.testing.assert_allclose(waypoint_scores(vo, ref, None, "inside", slack_m=12.0), [0.0, 0.0, 0.0])
+    assert slack_for(30.0 / math.sqrt(12.0), 1.0) == pytest.approx(12.247, abs=1e-3)
+
+
+def test_with_30m_cells_a_resolution_slack_and_long_windows_find_a_drift_and_nothing_else():
+    """The experiments' departure (sim.dsl_experiments.EXPERIMENT_DIAGNOSIS): slack = 1 std of a
+    two-fix distance, K_t = 200 m. VO 1.5x long over [200, 400) m of the 600 m loop: >= 80 % of the
+    drift's steps flagged, none more than 100 m from it; a clean VO: no step flagged."""
+    cfg = DiagnosisConfig(vpr_gate="innovation", K_t=200.0, vo_slack_m=slack_for(30.0 / math.sqrt(12.0), 1.0))
+    for seed in range(3):
+        d = drive(seed, size=30.0, drift=(200.0, 400.0))
+        state, s = run_online(d, cfg)[0].records()["vo_state"], d["s"]
+        assert np.mean(state[(s >= 200.0) & (s < 400.0)] == FAULT) >= 0.8
+        assert not np.any(state[(s < 100.0) | (s >= 500.0)] == FAULT)
+        clean = drive(seed, size=30.0)
+        assert not np.any(run_online(clean, cfg)[0].records()["vo_state"] == FAULT)
+
+
+def _gated_run(d: dict, config: DiagnosisConfig, start_offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An EKF that applies only the fixes the diagnosis accepts (DSLConfig.gate_updates), started
+    `start_offset` m from the true start: (per-step faults, per-step position error m)."""
+    ekf_cfg = EKFConfig(vpr_std_m=d["grid"].size / math.sqrt(12))
+    ekf = DSLFilter(ekf_cfg)
+    start = d["pose"][0].copy()
+    start[:2] += start_offset
+    ekf.reset(start, np.diag([1.0, 1.0, 0.0025]))
+    diag = Diagnoser(config, ekf_cfg.R)
+    err = []
+    for k in range(len(d["s"])):
+        if k:
+            ekf.predict(d["vo"][k])
+        if not diag.step(d["vo"][k] if k else None, int(d["cells"][k]), d["fix"][k], ekf.x, ekf.P).vpr_fault:
+            ekf.update(d["fix"][k])
+        err.append(float(np.hypot(*(ekf.x[:2] - d["pose"][k, :2]))))
+    return diag.records()["vpr_fault"], np.asarray(err)
+
+
+def test_consensus_gate_lets_a_lost_gated_filter_recover_where_the_innovation_gate_locks_it_out():
+    """A gated EKF started 60 m from the robot (right fixes, 30 m cells): gated against the EKF
+    (innovation) every right fix looks wrong until its own uncertainty has grown (measured: lost
+    for ~170 m); gated against the fixes' own consensus it is within 15 m from 30 m on and within
+    10 m from 150 m on."""
+    d = drive(0, size=30.0)
+    offset = np.array([0.0, 60.0])
+    s = d["s"]
+    faults, err = _gated_run(d, DiagnosisConfig(vpr_gate="innovation"), offset)
+    assert np.min(err[s < 150.0]) > 50.0 and faults[s < 150.0].mean() > 0.95
+    faults, err = _gated_run(d, DiagnosisConfig(vpr_gate="consensus"), offset)
+    assert np.max(err[s >= 30.0]) < 15.0 and np.max(err[s >= 150.0]) < 10.0
+    assert faults[s >= 150.0].mean() < 0.02
+
+
+def test_consensus_gate_flags_a_wrong_cell_three_cells_away_and_nothing_else():
+    d = drive(1, wrong=(100, 120))  # 20 steps (6 m), fixes 90 m off
+    faults, err = _gated_run(d, DiagnosisConfig(vpr_gate="consensus"), np.zeros(2))
+    assert np.all(faults[100:120])
+    assert faults[:100].mean() == 0.0 and faults[120:].mean() == 0.0
+    assert np.max(err) < 15.0
+
+
+def test_accepted_reference_keeps_wrong_fixes_out_of_the_vo_diagnosis():
+    """Wrong fixes 90 m off over 60 m of a clean VO: with every fix as its reference the VO diagnosis
+    blames the VO around them (measured: 10 % of the steps); with only the accepted fixes
+    (vo_reference="accepted") it blames it nowhere."""
+    d = drive(2, size=30.0, wrong=(600, 800), wrong_dx_cells=3)
+    base = DiagnosisConfig(vpr_gate="consensus", K_t=200.0, vo_slack_m=slack_for(30.0 / math.sqrt(12.0), 1.0))
+    states = {}
+    for ref in ("all", "accepted"):
+        diag = Diagnoser(replace(base, vo_reference=ref), EKFConfig(vpr_std_m=30.0 / math.sqrt(12)).R)
+        ekf = DSLFilter(EKFConfig(vpr_std_m=30.0 / math.sqrt(12)))
+        ekf.reset(d["pose"][0], np.diag([1.0, 1.0, 0.0025]))
+        for k in range(len(d["s"])):
+            if k:
+                ekf.predict(d["vo"][k])
+            if not diag.step(d["vo"][k] if k else None, int(d["cells"][k]), d["fix"][k], ekf.x, ekf.P).vpr_fault:
+                ekf.update(d["fix"][k])
+        states[ref] = diag.records()["vo_state"]
+    assert np.mean(states["all"] == FAULT) > 0.05
+    assert not np.any(states["accepted"] == FAULT)
+
+
 @pytest.mark.parametrize("gate", ["mahalanobis", "euclidean", "innovation"])
 def test_vpr_diagnosis_flags_a_wrong_cell_three_cells_away(gate):
     d = drive(1, wrong=(100, 120))  # 20 steps, fixes 90 m off
@@ -208,5 +295,7 @@ def test_bad_diagnosis_config_is_a_config_error():
         DiagnosisConfig(vpr_gate="chi2")
     with pytest.raises(ConfigError, match="K_w"):
         DiagnosisConfig(K_w=0)
+    with pytest.raises(ConfigError, match="vo_slack_m"):
+        DiagnosisConfig(vo_slack_m=-1.0)
     with pytest.raises(ConfigError, match="obs_cov"):
         Diagnoser(DiagnosisConfig(vpr_gate="innovation"))

@@ -4,7 +4,7 @@ import pytest
 
 from nav.cells import CellGrid
 from nav.diagnosis import FAULT, OK, DiagnosisConfig, dsl_map
-from sim.dsl_experiments import RouteRun, dead_reckoning, path_rows, region_rows, true_increments
+from sim.dsl_experiments import RouteRun, aged_cells, dead_reckoning, path_rows, region_rows, true_increments
 
 GRID = CellGrid((0.0, 0.0), (4, 1))
 
@@ -28,10 +28,25 @@ def _run() -> RouteRun:
 
 
 def test_region_rows_score_the_map_against_the_visited_shifted_cells():
-    (row,) = region_rows([_run()])
+    (row,) = region_rows([_run()], DiagnosisConfig())
     # found {1}; truly shifted and visited {1, 2}: precision 1, recall 1/2
     assert row["precision"] == 1.0 and row["recall"] == 0.5 and row["f1"] == pytest.approx(2 / 3)
     assert (row["n_shifted_true"], row["n_shifted_found"], row["n_visited"]) == (2, 1, 3)
+    # the classifier is always right and the VO exact: no network aged anywhere
+    assert (row["n_aged"], row["aged_precision"], row["aged_recall"]) == (0, 0.0, 1.0)
+
+
+def test_aged_cells_are_where_the_classifier_was_mostly_wrong():
+    run = _run()
+    in2 = run.true_cell == 2
+    wrong = in2 & (np.cumsum(in2) <= 0.6 * in2.sum())  # 60 % of cell 2's steps misclassified ...
+    run.vpr_cell = np.where(wrong, 0, run.vpr_cell)
+    in0 = np.flatnonzero(run.true_cell == 0)
+    run.vpr_cell[in0[:int(0.4 * len(in0))]] = 3  # ... and 40 % of cell 0's: below the majority
+    np.testing.assert_array_equal(aged_cells(run, DiagnosisConfig()), [False, False, True, False])
+    (row,) = region_rows([run], DiagnosisConfig())
+    assert (row["n_aged"], row["n_aged_shifted"], row["n_aged_unshifted"]) == (1, 1, 0)
+    assert row["aged_precision"] == 0.0 and row["aged_recall"] == 0.0  # the map found cell 1, not 2
 
 
 def test_path_rows_give_the_aligned_ate_of_both_paths_and_the_vo_alone():
