@@ -30,6 +30,7 @@ from nav.diagnosis import FAULT, UNDETERMINED, Diagnoser, DiagnosisConfig, slack
 from nav.dsl import DSLConfig, DSLObserver
 from nav.ekf import DSLFilter, EKFConfig, motion, run_filter
 from nav.errors import ConfigError
+from nav.types import Frame, Odometry
 from sim import dsl_metrics
 from sim.experiments import _commit
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, TEST_ROUTES, Session, record_session, true_shifted_cells, visited_cells
@@ -218,6 +219,46 @@ def table1_rows(runs: list[RouteRun], config: DSLExperimentConfig, table: np.nda
                 rows.append({"module": "vpr", "protocol": protocol, "truth": truth, "gate": gate,
                              **dsl_metrics.table1_counts(pred, states)})
     return rows
+
+
+INJECTED_VO_SCALE = 1.5
+"""Beyond the paper: DeepVO never erred by more than K_d over 50 m on the test sessions, so Table I's
+VO rows have no positives. `injected_rows` replays each run with the VO's translation this many
+times too long on every step inside a truly shifted cell (an aged VO, as a shift could make it)."""
+
+
+def replay(run: RouteRun, increments: np.ndarray, table: np.ndarray, grid: CellGrid,
+           config: DSLConfig) -> RouteRun:
+    """The run's DSL observer again, online, on logged outputs: `increments` (N, 3; row 0 ignored)
+    as its VO and the run's classifier cells; a RouteRun with the new outputs."""
+    k = {"i": 0}
+    inc = np.asarray(increments, dtype=float)
+    obs = DSLObserver(lambda f: None if k["i"] == 0 else inc[k["i"]], lambda f: (int(run.vpr_cell[k["i"]]), None),
+                      table, grid, run.gt[0], config)
+    blank = np.zeros((1, 1, 3), np.uint8)
+    for i in range(len(inc)):
+        k["i"] = i
+        obs.observe(Frame(float(i), blank, None, Odometry(0.0, 0.0, 0.0, 0.0)))
+    return replace(run, out=obs.finish())
+
+
+def injected_rows(runs: list[RouteRun], config: DSLExperimentConfig, table: np.ndarray,
+                  grid: CellGrid) -> list[dict[str, Any]]:
+    """Table I's VO rows with an aged VO injected (`INJECTED_VO_SCALE` in the shifted cells), all
+    routes pooled: "online" (both diagnoses replayed online) and "paper" (a perfect classifier)."""
+    diag = config.dsl.diagnosis
+    preds, truths = {"online": [], "paper": []}, []
+    for r in runs:
+        inc = r.out["vo_increment"].copy()
+        aged = r.shifted_true[np.clip(r.true_cell, 0, None)] & (r.true_cell >= 0)
+        inc[aged, :2] *= INJECTED_VO_SCALE
+        rr = replay(r, inc, table, grid, config.dsl)
+        preds["online"].append(rr.out["vo_state"])
+        preds["paper"].append(vo_diagnose_log(inc, table[r.true_cell, :2], r.true_cell, diag))
+        truths.append(vo_truth(rr, diag))
+    truth = np.concatenate(truths)
+    return [{"module": "vo", "protocol": f"{p}, VO x{INJECTED_VO_SCALE} in shifted cells", "truth": "actual",
+             "gate": "-", **dsl_metrics.table1_counts(np.concatenate(v), truth)} for p, v in preds.items()]
 
 
 def aged_cells(run: RouteRun, diag: DiagnosisConfig) -> np.ndarray:
@@ -419,7 +460,7 @@ def run(names: list[str], out_dir: Path = Path("results/experiments"), config: D
     vo, vpc = networks(grid, (cam.width, cam.height))
     cache = Path("results/dsl/recordings")
     runs = [run_route(route, config, vo, vpc, cache, show_progress) for route in config.routes]
-    makers = {"dsl-table1": lambda: table1_rows(runs, config, vpc.table), "dsl-regions": lambda: region_rows(runs, config.dsl.diagnosis),
+    makers = {"dsl-table1": lambda: table1_rows(runs, config, vpc.table) + injected_rows(runs, config, vpc.table, grid), "dsl-regions": lambda: region_rows(runs, config.dsl.diagnosis),
               "dsl-path": lambda: path_rows(runs)}
     figures = {"dsl-table1": lambda rows, p: table1_figure(rows, p), "dsl-regions": lambda rows, p: map_figure(runs, grid, p),
                "dsl-path": lambda rows, p: path_figure(runs, grid, p)}

@@ -72,3 +72,42 @@ def test_path_rows_rank_a_path_with_a_smaller_excursion_better():
     assert row["ate_vanilla_m"] > row["ate_dsl_m"]
     assert row["ate_vanilla_m"] == pytest.approx(row["ate_vo_only_m"], rel=1e-6)  # no fixes: the same path
     assert row["reduction_pct"] == pytest.approx(100.0 * (1 - row["ate_dsl_m"] / row["ate_vanilla_m"]))
+
+
+def test_replay_reproduces_the_online_observer_and_sees_an_injected_drift():
+    """`replay` (the injected-fault rows of dsl-table1) runs the DSL observer on logged outputs: on a
+    run's own increments it gives that run's outputs exactly; with the VO 1.5x long over cells 1-3
+    of a 400 m drive (50 m cells, K_t = 200 m) its VO diagnosis flags most steps there and none
+    100 m past it."""
+    from nav.diagnosis import slack_for
+    from nav.dsl import DSLConfig, DSLObserver
+    from nav.ekf import EKFConfig
+    from nav.types import Frame, Odometry
+    from sim.dsl_experiments import replay
+
+    grid = CellGrid((0.0, 0.0), (8, 1), 50.0)
+    x = np.arange(0.0, 400.0, 0.25)
+    gt = np.column_stack([x, np.full_like(x, 25.0), np.zeros_like(x)])
+    inc = true_increments(gt)
+    cells = grid.cell_of(gt[:, :2])
+    table = np.array([[50.0 * c + 25.0, 25.0] for c in range(8)])
+    cfg = DSLConfig(ekf=EKFConfig(vpr_std_m=50.0 / np.sqrt(12)),
+                    diagnosis=DiagnosisConfig(vpr_gate="consensus", vo_slack_m=slack_for(50.0 / np.sqrt(12), 1.0),
+                                              K_t=200.0, vo_reference="accepted"), gate_updates=True)
+    k = {"i": 0}
+    obs = DSLObserver(lambda f: None if k["i"] == 0 else inc[k["i"]], lambda f: (int(cells[k["i"]]), None), table, grid,
+                      gt[0], cfg)
+    for i in range(len(x)):
+        k["i"] = i
+        obs.observe(Frame(float(i), np.zeros((1, 1, 3), np.uint8), None, Odometry(0.0, 0.0, 0.0, 0.0)))
+    out = obs.finish()
+    run = RouteRun("synthetic", gt, out, cells, cells, np.zeros(8, bool), np.ones(8, bool), 0.0)
+    again = replay(run, inc, table, grid, cfg)
+    np.testing.assert_array_equal(again.out["vo_state"], out["vo_state"])
+    np.testing.assert_allclose(again.out["with_dsl_x"], out["with_dsl_x"])
+    assert not np.any(out["vo_state"] == FAULT)
+    bad = inc.copy()
+    bad[(cells >= 1) & (cells <= 3), :2] *= 1.5
+    state = replay(run, bad, table, grid, cfg).out["vo_state"]
+    assert np.mean(state[(cells >= 1) & (cells <= 3)] == FAULT) > 0.5
+    assert not np.any(state[cells >= 6] == FAULT)  # 100 m past the drift (a window is 200 m of VO distance)
