@@ -124,8 +124,8 @@ DEEPVO_TRAINING = (("train-1", 1.0), ("train-2", 1.2))
 """DeepVO's training sessions: (route, cruise speed m/s). Adding train-3 at 0.8 m/s (so that the
 step length varies more) gave a worse network in one run (held-out t_rel 17.6 % against the
 prior's 19.8 %, against 9.9 % / 24.6 % without it): kept out. Each of train-1 and train-2 at both
-1.0 and 1.2 m/s (so that speed is not told by the roads a drive is on) was worse too (16.6 %;
-manifest "rejected_runs")."""
+1.0 and 1.2 m/s (so that speed is not told by the roads a drive is on) was worse too (16.6 % in
+1400 steps, 10.9 % in 3000: the step length is still not learned; manifest "rejected_runs")."""
 DEEPVO_HELD_OUT = Session("train-3", (), replace(DEEPVO_SESSION, seed=2, max_frames=1200), offset_m=0.75,
                           reverse=True)
 """DeepVO's held-out training-domain drive: train-3's loop backwards, 0.75 m to the side, at

@@ -400,12 +400,17 @@ def path_figure(runs: list[RouteRun], grid: CellGrid, path: Path) -> None:
     _save(fig, path)
 
 
-def table1_figure(rows: list[dict[str, Any]], path: Path) -> None:
+def table1_figure(rows: list[dict[str, Any]], path: Path, gate: str) -> None:
+    """Table I bars: ours by the paper's protocol (VPR with `gate`, truth "wrong-cell"), the aged-VO
+    injection, and the paper's."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = plt.subplots(figsize=(8, 4.2))
     picks = [r for r in rows if r["protocol"] == "paper" and r["truth"] in ("actual", "wrong-cell")
-             and r["gate"] in ("-", "innovation")]
-    labels = [f"{r['module']} (ours)" for r in picks] + ["vo (paper)", "vpr (paper)"]
+             and r["gate"] in ("-", gate)]
+    injected = [r for r in rows if r["protocol"].startswith("paper, VO x")]
+    labels = [f"{r['module']} (ours)" for r in picks] + ["vo (ours, aged VO injected)"] * len(injected)
+    picks = picks + injected
+    labels += ["vo (paper)", "vpr (paper)"]
     vals = [[r[k] for k in ("tp", "tn", "fp", "fn")] for r in picks]
     vals += [[TABLE1_PAPER[m][k] for k in ("tp", "tn", "fp", "fn")] for m in ("vo", "vpr")]
     left = np.zeros(len(labels))
@@ -414,7 +419,7 @@ def table1_figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.barh(labels, v, left=left, color=col, label=k)
         left += v
     ax.set_xlabel("% of decided samples")
-    ax.set_title("DSL Table I: ours (paper protocol; VPR: innovation gate, truth = wrong cell) beside the paper's",
+    ax.set_title(f"DSL Table I: ours (paper protocol; VPR: {gate} gate, truth = wrong cell) beside the paper's",
                  fontsize=9)
     ax.legend(fontsize=8, ncol=4)
     _save(fig, path)
@@ -462,7 +467,7 @@ def run(names: list[str], out_dir: Path = Path("results/experiments"), config: D
     runs = [run_route(route, config, vo, vpc, cache, show_progress) for route in config.routes]
     makers = {"dsl-table1": lambda: table1_rows(runs, config, vpc.table) + injected_rows(runs, config, vpc.table, grid), "dsl-regions": lambda: region_rows(runs, config.dsl.diagnosis),
               "dsl-path": lambda: path_rows(runs)}
-    figures = {"dsl-table1": lambda rows, p: table1_figure(rows, p), "dsl-regions": lambda rows, p: map_figure(runs, grid, p),
+    figures = {"dsl-table1": lambda rows, p: table1_figure(rows, p, config.dsl.diagnosis.vpr_gate), "dsl-regions": lambda rows, p: map_figure(runs, grid, p),
                "dsl-path": lambda rows, p: path_figure(runs, grid, p)}
     wall = time.perf_counter() - t0
     results = {}
