@@ -60,7 +60,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from nav.atomic import atomic_write
-from models.features import file_sha256, weights_digest
+from models.features import file_sha256, read_manifest_file, weights_digest
 from nav.errors import ConfigError, WeightsError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -447,13 +447,7 @@ def predict_increments(net: DeepVONet, frames: np.ndarray, reset_every: int | No
 def read_manifest(weights_dir: Path = WEIGHTS_DIR) -> dict[str, Any]:
     """The "deepvo" section of models/weights/manifest.json (file, sha256, config, figures)."""
     path = weights_dir / MANIFEST
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise WeightsError(f"weights manifest {path} does not exist. {_FIX}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise WeightsError(f"weights manifest {path} is not valid JSON ({exc}). {_FIX}") from exc
-    section = manifest.get(MANIFEST_KEY)
+    section = read_manifest_file(weights_dir, _FIX).get(MANIFEST_KEY)
     if not isinstance(section, dict) or "file" not in section or "sha256" not in section:
         raise WeightsError(f"weights manifest {path} has no {MANIFEST_KEY!r} section with 'file' and 'sha256'. {_FIX}")
     return section

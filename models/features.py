@@ -206,15 +206,36 @@ def load_checkpoint(path: str | Path, input_size: tuple[int, int] = (160, 120), 
     return FeatureExtractor(net, input_size, pooling, image_size, name=name or path.stem, sha256=file_sha256(path))
 
 
+def read_manifest_file(weights_dir: Path = WEIGHTS_DIR, fix: str = "Fix: run `tnr train features`") -> dict[str, Any]:
+    """weights_dir/manifest.json as a dict (every network's key); a missing or unreadable file is a
+    WeightsError naming it and ending with `fix`."""
+    path = Path(weights_dir) / MANIFEST
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise WeightsError(f"weights manifest {path} does not exist. {fix}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise WeightsError(f"weights manifest {path} is not valid JSON ({exc}). {fix}") from exc
+
+
+def write_manifest_key(weights_dir: Path, key: str, value: dict[str, Any]) -> Path:
+    """Set `key` of weights_dir/manifest.json to `value`, re-reading the file just before and leaving
+    every other key as it is (other trainers own them); atomic, mode 0644 like the shipped file."""
+    from nav.atomic import atomic_write
+
+    path = Path(weights_dir) / MANIFEST
+    manifest = json.loads(path.read_text()) if path.is_file() else {}
+    manifest[key] = value
+    text = json.dumps(manifest, indent=2) + "\n"
+    atomic_write(path, lambda f: f.write(text.encode()))
+    path.chmod(0o644)  # atomic_write's temporary file is private (mkstemp)
+    return path
+
+
 def read_manifest(weights_dir: Path = WEIGHTS_DIR) -> dict[str, Any]:
     """The shipped weights' manifest (name, file, sha256, widths, input_size, pooling, ...)."""
     path = weights_dir / MANIFEST
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise WeightsError(f"weights manifest {path} does not exist. Fix: run `tnr train features`") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise WeightsError(f"weights manifest {path} is not valid JSON ({exc}). Fix: run `tnr train features`") from exc
+    manifest = read_manifest_file(weights_dir)
     for key in ("name", "file", "sha256", "input_size", "pooling"):
         if key not in manifest:
             raise WeightsError(f"weights manifest {path} has no field {key!r}. Fix: run `tnr train features`")

@@ -28,7 +28,6 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
@@ -41,7 +40,6 @@ import torch
 from models import vo_metrics
 from models.deepvo import (
     DEFAULT_NAME,
-    MANIFEST,
     MANIFEST_KEY,
     WEIGHTS_DIR,
     DeepVO,
@@ -57,7 +55,8 @@ from models.deepvo import (
     stack_pairs,
     to_input,
 )
-from nav.atomic import atomic_write
+from models.features import write_manifest_key
+from nav.progress import progress_bar
 from nav.errors import ConfigError
 
 Drive = tuple[np.ndarray, np.ndarray]
@@ -134,6 +133,10 @@ class Args:
     """A description of the drives recorded in the manifest (routes, speeds, offsets)."""
     progress: bool = True
     """Show a rich progress bar."""
+
+    def __post_init__(self) -> None:
+        if not self.strides or min(self.strides) < 1:
+            raise ConfigError(f"deepvo field 'strides' = {self.strides!r}: give frame strides >= 1, e.g. 1,2")
 
 
 # --- data ------------------------------------------------------------------------------------
@@ -344,13 +347,7 @@ def step_ms(vo: DeepVO, threads: int = 1, pairs: int = 20) -> float:
 
 def write_manifest_section(weights_dir: Path, section: dict[str, Any]) -> Path:
     """Set the "deepvo" key of weights_dir/manifest.json, leaving every other key as it was."""
-    path = Path(weights_dir) / MANIFEST
-    manifest = json.loads(path.read_text()) if path.is_file() else {}
-    manifest[MANIFEST_KEY] = section
-    text = json.dumps(manifest, indent=2) + "\n"
-    atomic_write(path, lambda f: f.write(text.encode()))
-    os.chmod(path, 0o644)  # as it was: atomic_write's temporary file is 0600
-    return path
+    return write_manifest_key(weights_dir, MANIFEST_KEY, section)
 
 
 def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Drive]) -> dict[str, Any]:
@@ -363,8 +360,6 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
     try:
         data = prepare(train_drives, args.input_size, "training drive")
         held = prepare(heldout_drives, args.input_size, "held-out drive")
-        if not args.strides or min(args.strides) < 1:
-            raise ConfigError(f"deepvo field 'strides' = {args.strides!r}: give frame strides >= 1, e.g. 1,2")
         mean, std = label_stats(data, args.flip, args.strides)
         prior = np.concatenate(data.labels).astype(np.float64).mean(0)  # the constant-velocity prior
         config = DeepVOConfig(input_size=args.input_size, widths=args.widths, hidden=args.hidden,
@@ -373,7 +368,7 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
         torch.manual_seed(args.seed)
         net = DeepVONet(config)
         n_params = sum(p.numel() for p in net.parameters())
-        with _bar(args.progress) as bar:
+        with progress_bar(args.progress) as bar:
             task = bar.add_task("train deepvo", total=args.steps)
             stats = fit(net, data, args, lambda s, n, loss: bar.update(task, completed=s, total=n,
                                                                        description=f"train deepvo loss {loss:.4f}"))
@@ -416,26 +411,3 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
         return figures
     finally:
         torch.set_num_threads(old_threads)
-
-
-class _Silent:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        return None
-
-    def add_task(self, *a, **k) -> int:
-        return 0
-
-    def update(self, *a, **k) -> None:
-        pass
-
-
-def _bar(enabled: bool):
-    if not enabled:
-        return _Silent()
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                    TimeElapsedColumn(), TimeRemainingColumn())

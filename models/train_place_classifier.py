@@ -22,7 +22,6 @@ classify them; the cell -> position table averages each cell's training viewpoin
 from __future__ import annotations
 
 import datetime
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, replace
@@ -33,12 +32,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from models.features import WEIGHTS_DIR, MANIFEST, file_sha256, normalise, resize, to_tensor
+from models.features import WEIGHTS_DIR, file_sha256, normalise, resize, to_tensor, write_manifest_key
 from models.features import load_default as load_default_features
 from models.place_classifier import FILE, NAME, PlaceClassifier, PlaceNet, cell_positions, distance_to_border
 from models.vgg import VGG16Features
 from nav.cells import CellGrid
 from nav.errors import ConfigError
+from nav.progress import progress_bar
 
 
 @dataclass(frozen=True)
@@ -184,10 +184,9 @@ def fit(args: Args, x_train: np.ndarray, cells: np.ndarray, n_cells: int) -> tup
         opt, lambda k: min(1.0, (k + 1) / warm) * 0.5 * (1 + math.cos(math.pi * min(1.0, k / args.steps))))
     y_all = torch.from_numpy(cells.astype(np.int64))
     t0, losses, accs, stopped, step = time.perf_counter(), [], [], False, 0
-    bar = _bar(args.show_progress)
-    task = bar.add_task(f"place classifier {args.input_size[0]}x{args.input_size[1]}", total=args.steps)
     net.train()
-    with bar:
+    with progress_bar(args.show_progress) as bar:
+        task = bar.add_task(f"place classifier {args.input_size[0]}x{args.input_size[1]}", total=args.steps)
         for step in range(1, args.steps + 1):
             idx = sample(args.batch_size)
             x = normalise(augment(to_tensor(x_train[idx]), args, gen)).contiguous(memory_format=torch.channels_last)
@@ -214,28 +213,6 @@ def fit(args: Args, x_train: np.ndarray, cells: np.ndarray, n_cells: int) -> tup
                  "seconds": round(time.perf_counter() - t0, 1), "first_loss": round(losses[0], 4),
                  "final_loss": round(float(np.mean(losses[-tail:])), 4),
                  "final_batch_accuracy": round(float(np.mean(accs[-tail:])), 4)}
-
-
-class _NoBar:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        pass
-
-    def add_task(self, *args, **kwargs) -> int:
-        return 0
-
-    def update(self, *args, **kwargs) -> None:
-        pass
-
-
-def _bar(enabled: bool):
-    if not enabled:
-        return _NoBar()
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
 
 
 # --- evaluation ------------------------------------------------------------------------------
@@ -351,12 +328,4 @@ def train(args: Args, train_images: np.ndarray, train_poses: np.ndarray, heldout
 def write_manifest_entry(weights_dir: Path, entry: dict[str, Any]) -> Path:
     """Set the manifest's "place_classifier" key to `entry`, re-reading the file just before and
     leaving every other key as it is (other trainers own them); atomic."""
-    from nav.atomic import atomic_write
-
-    path = weights_dir / MANIFEST
-    manifest = json.loads(path.read_text()) if path.is_file() else {}
-    manifest[NAME] = {k: v for k, v in entry.items() if k != "classifier"}
-    text = json.dumps(manifest, indent=2) + "\n"
-    atomic_write(path, lambda f: f.write(text.encode()))
-    path.chmod(0o644)  # the temporary file was private (mkstemp); the manifest is a shipped file
-    return path
+    return write_manifest_key(weights_dir, NAME, {k: v for k, v in entry.items() if k != "classifier"})

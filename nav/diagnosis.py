@@ -37,6 +37,7 @@ DSL observer (nav/dsl.py) runs the EKF and hands the diagnoser its prior each st
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from typing import Literal, Mapping, get_args
@@ -314,7 +315,7 @@ class ConsensusGate:
         self.window_m, self.min_fixes = window_m, min_fixes
         self._pose = np.zeros(3)  # VO dead reckoning in its own frame
         self._s = 0.0
-        self._fixes: list[tuple[float, np.ndarray, np.ndarray]] = []  # (VO distance, VO xy, fix xy)
+        self._fixes: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # (VO distance, VO xy, fix xy)
 
     def step(self, increment: np.ndarray | None) -> None:
         """Advance by the VO increment into this step (None: no motion known)."""
@@ -324,7 +325,7 @@ class ConsensusGate:
                 self._pose = motion(self._pose, u)
                 self._s += math.hypot(float(u[0]), float(u[1]))
         while self._fixes and self._s - self._fixes[0][0] > self.window_m:
-            self._fixes.pop(0)
+            self._fixes.popleft()
 
     def reference(self, world_yaw: float) -> np.ndarray | None:
         """The median carried fix (x, y) m for the robot now, or None with fewer than min_fixes."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from nav.types import Command, Navigator, Observer
 from scenes.route import Route, RouteProgress
-from sim.progress import progress_bar
+from nav.progress import progress_bar
 from sim.world import World
 
 

@@ -35,7 +35,7 @@ from sim import dsl_metrics
 from sim.experiments import _commit
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, TEST_ROUTES, Session, record_session, true_shifted_cells, visited_cells
 from sim.perturb.outdoor import CellShift
-from sim.progress import progress_bar
+from nav.progress import progress_bar
 from sim.recorder import RecordConfig
 
 # DSL Table I, percent
@@ -50,12 +50,12 @@ EXPERIMENT_DIAGNOSIS = DiagnosisConfig(vpr_gate="consensus", K_t=200.0, vo_refer
 """The diagnosis the experiments run: the paper's K_d = 5 and K_w = 10, and four departures.
   * vo_slack_m = 1 std of a two-fix distance (12.2 m) and K_t = 200 m, chosen on the training
     routes (train-1, train-2 driven with a perfect VO and the true cells' table positions), never
-    on the test sessions: with the printed K_t = 50 m and no slack, a perfect VO is flagged on
+    on the test sessions (`calibrate_vo_slack`: `python -m sim.dsl_experiments calibrate-slack`): with the printed K_t = 50 m and no slack, a perfect VO is flagged on
     92-98 % of its steps, because a 50 m window spans two or three cells whose means are 30 m
     apart wherever the robot is in them; with the slack alone no false alarm is left but a 2x
     scale drift goes unseen (3-5 % of its steps); over 200 m windows (~7 cells) the same slack
     still gives no false alarm and flags a 1.6x drift on 80-95 % and a 2x drift on 96-98 % of
-    its steps (1.3x: 20-31 %). The VO's ground truth keeps the paper's 50 m windows (`VO_TRUTH`).
+    its steps (1.3x: 23-31 %). The VO's ground truth keeps the paper's 50 m windows (`VO_TRUTH`).
   * vpr_gate "consensus" (`nav.diagnosis.ConsensusGate`): eq. (12) with Sigma = P flags most
     clean fixes when the fixes are cell means (first test run: 81 %); the "innovation" gate
     (P + R) does not, but gated against the EKF a run of wrong fixes the filter once followed
@@ -485,3 +485,59 @@ def run(names: list[str], out_dir: Path = Path("results/experiments"), config: D
         figures[name](rows, out_dir / f"{name}.png")
         results[name] = out
     return results
+
+
+def calibrate_vo_slack(out: Path | None = Path("results/experiments/dsl-slack-calibration.json"),
+                       settings: tuple[tuple[float, float], ...] = ((0.0, 50.0), (1.0, 50.0), (1.0, 100.0),
+                                                                    (0.5, 200.0), (1.0, 200.0), (1.5, 200.0)),
+                       scales: tuple[float, ...] = (1.3, 1.6, 2.0), drift_frames: int = 1000) -> list[dict[str, Any]]:
+    """How `EXPERIMENT_DIAGNOSIS`'s VO slack and K_t were chosen, on the training routes only:
+    DeepVO's training drives (train-1, train-2; recorded by `tnr train deepvo`, cached) with a
+    perfect VO (the true increments) and a perfect classifier (the true cell's table position).
+    For each (z, K_t) in `settings` (slack = z std of a two-fix distance): the share of decided
+    steps flagged on the clean VO, and on `drift_frames` frames from a third of the way in made
+    `scales` times too long, the share flagged inside the drift and more than 200 frames outside
+    it. `python -m sim.dsl_experiments calibrate-slack`."""
+    import scenes
+    from models import place_classifier
+    from sim.dsl_data import deepvo_sessions
+
+    grid = scenes.build(SCENE).cells
+    table = place_classifier.load_default(grid=grid, workspace=SCENE, image_size=(SESSION.camera.width,
+                                                                                 SESSION.camera.height)).table
+    rows = []
+    for session in deepvo_sessions()[0]:
+        gt = record_session(session, Path("results/dsl/recordings")).base_pose
+        cell = grid.cell_of(gt[:, :2])
+        inc, ref = true_increments(gt), table[cell, :2]
+        a = len(gt) // 3
+        b = a + drift_frames
+        for z, k_t in settings:
+            cfg = DiagnosisConfig(vo_slack_m=slack_for(EKFConfig().vpr_std_m, z), K_t=k_t)
+
+            def flagged(states: np.ndarray) -> float:
+                decided = states != UNDETERMINED
+                return float(np.mean(states[decided] == FAULT)) if decided.any() else float("nan")
+
+            row = {"route": session.route, "speed_m_s": session.config.speed, "z": z, "K_t": k_t,
+                   "slack_m": cfg.vo_slack_m, "clean_flagged": flagged(vo_diagnose_log(inc, ref, cell, cfg))}
+            for scale in scales:
+                bad = inc.copy()
+                bad[a:b, :2] *= scale
+                st = vo_diagnose_log(bad, ref, cell, cfg)
+                row[f"x{scale}_inside"] = flagged(st[a:b])
+                row[f"x{scale}_outside"] = flagged(np.r_[st[:max(a - 200, 0)], st[b + 200:]])
+            rows.append(row)
+            print(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(out, lambda f: f.write(json.dumps({"rows": rows, "commit": _commit()}, indent=2).encode()))
+    return rows
+
+
+if __name__ == "__main__":  # pragma: no cover - a calibration run, not a test
+    import sys
+
+    if sys.argv[1:] != ["calibrate-slack"]:
+        raise SystemExit("usage: python -m sim.dsl_experiments calibrate-slack")
+    calibrate_vo_slack()

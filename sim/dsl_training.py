@@ -69,16 +69,21 @@ def _args_from_cli(cls, rest: list[str], prog: str) -> tuple[Any, Path]:
         if v is None:
             continue
         default = f.default
-        if isinstance(default, bool):
-            kw[f.name] = v.lower() in ("1", "true", "yes")
-        elif isinstance(default, tuple):
-            kw[f.name] = tuple(type(default[0])(x) for x in v.split(","))
-        elif isinstance(default, (int, float)):
-            kw[f.name] = type(default)(v)
-        elif isinstance(default, Path) or f.name == "out":
-            kw[f.name] = None if v.lower() == "none" else Path(v)
-        else:
-            kw[f.name] = v
+        try:
+            if isinstance(default, bool):
+                kw[f.name] = v.lower() in ("1", "true", "yes")
+            elif isinstance(default, tuple):
+                kw[f.name] = tuple(type(default[0])(x) for x in v.split(","))
+            elif isinstance(default, (int, float)):
+                kw[f.name] = type(default)(v)
+            elif isinstance(default, Path) or f.name == "out":
+                kw[f.name] = None if v.lower() == "none" else Path(v)
+            else:
+                kw[f.name] = v
+        except ValueError:
+            kind = f"comma-separated {type(default[0]).__name__}s" if isinstance(default, tuple) \
+                else type(default).__name__
+            p.error(f"--{f.name.replace('_', '-')} {v!r}: give {kind} like the default {default!r}")
     return cls(**kw), ns.cache
 
 

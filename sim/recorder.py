@@ -31,7 +31,7 @@ from nav.errors import ConfigError, SequenceError
 from nav.types import CameraIntrinsics, Command, Frame, Odometry, Pose2D
 from scenes.route import Route, RouteProgress
 from sim.perturb import PERTURBATIONS, Perturbation
-from sim.progress import progress_bar
+from nav.progress import progress_bar
 from sim.robot import CameraConfig
 from sim.teleop import PurePursuit, PursuitConfig
 from sim.world import World

@@ -23,7 +23,7 @@ import scenes
 from nav.types import Pose2D
 from sim import perturb
 from sim.perturb import Perturbation
-from sim.progress import progress_bar
+from nav.progress import progress_bar
 from sim.robot import CameraConfig
 from sim.trial import write_json
 from sim.world import World

@@ -19,7 +19,7 @@ from nav.teachmap import TeachMap
 from nav.types import Command, Observer
 from scenes.route import Route
 from sim.closed_loop import observe_all
-from sim.progress import progress_bar
+from nav.progress import progress_bar
 from sim.teleop import PursuitConfig, PurePursuit
 from sim.world import World
 

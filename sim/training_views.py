@@ -25,7 +25,7 @@ from models.training_views import HeldOut, Views
 from nav.types import CameraIntrinsics, Pose2D
 from scenes.rooms import HELDOUT_SEEDS, TRAIN_SEEDS, random_room
 from sim.perturb import TORCH_LIGHT, Lighting, Perturbation
-from sim.progress import progress_bar
+from nav.progress import progress_bar
 from sim.robot import CameraConfig
 from sim.world import World
 

@@ -157,6 +157,8 @@ def test_stride_two_pairs_frames_two_apart_with_their_composed_increment():
         seen.add(k)
     assert seen == {1, 2}
     assert float(want[2][:, 0].mean()) > 1.5 * float(want[1][:, 0].mean())  # the steps are longer
+    with pytest.raises(ConfigError, match="strides"):
+        Args(strides=(0,))
     mean2 = label_stats(data, flip=False, strides=(1, 2))[0]
     assert mean2[0] == pytest.approx(0.5 * (vo_metrics.increments(poses)[:14, 0].mean()
                                             + vo_metrics.increments(poses[::2])[:, 0].mean()), rel=1e-9)

@@ -1,4 +1,5 @@
-"""Progress bars (rich) that disappear when not wanted (tests, workers)."""
+"""Progress bars (rich) that disappear when not wanted (tests, workers). Here, not in sim/, so that
+models/ (which never imports sim/) trains with the same bars."""
 from __future__ import annotations
 
 import contextlib
@@ -24,6 +25,6 @@ def progress_bar(enabled: bool = True) -> Iterator[Progress | _Silent]:
     if not enabled:
         yield _Silent()
         return
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.1f}"),
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:g}/{task.total:g}"),
                   TimeElapsedColumn(), TimeRemainingColumn(), transient=False) as bar:
         yield bar
