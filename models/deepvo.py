@@ -37,8 +37,9 @@ training ran on this shared 2-core machine, so read them as ratios):
     | 96x72   | 64x2x2      | 1.16 M | 12.2 (8.5)           | 1.2 s (0.34 s)          |
     | 128x96  | 64x2x2      | 1.16 M | 13.3 (10.8)          | 2.1 s (0.56 s)          |
     | 160x120 | 64x2x3      | 1.23 M | 21.6 (11.4)          | 3.4 s (0.87 s)          |
-96 x 72 was chosen for the training budget (~1400 steps in ~33 min); the held-out figures are
-in models/weights/manifest.json ("deepvo").
+96 x 72 was chosen for the training budget (first measured at ~1400 steps in ~33 min on the shared
+machine; the shipped run, 3000 steps, took 17 min on one otherwise idle thread); the held-out
+figures are in models/weights/manifest.json ("deepvo").
 
 Camera frames are HxWx3 uint8 RGB of the camera the weights were trained with (`image_size`,
 160 x 120), area-resized to `input_size`; pixel values are scaled to [0, 1] and centred (-0.5).
@@ -46,10 +47,11 @@ Camera frames are HxWx3 uint8 RGB of the camera the weights were trained with (`
 from __future__ import annotations
 
 import io
+import math
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +111,9 @@ class DeepVOConfig:
     """Mean training increment (dx m, dy m, dyaw rad): the prediction of an untrained head."""
     label_scale: tuple[float, float, float] = (0.1, 0.01, 0.02)
     """Per-component std of the training increments (m, m, rad): the head's output unit."""
+    output_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Gain on each predicted component (dx, dy, dyaw), applied last: the training run's metric
+    scale calibration (`models.train_deepvo.calibrate_scale`; 1 = none, as in files made before it)."""
 
     def __post_init__(self) -> None:
         w, h = (int(v) for v in self.input_size)
@@ -127,6 +132,11 @@ class DeepVOConfig:
             raise ConfigError(f"DeepVOConfig.norm must be 'batch' or 'group', got {self.norm!r}")
         if min(self.label_scale) <= 0:
             raise ConfigError(f"DeepVOConfig.label_scale must be positive (m, m, rad), got {self.label_scale}")
+        gain = tuple(float(v) for v in self.output_gain)
+        if len(gain) != 3 or not all(math.isfinite(v) and v > 0 for v in gain):
+            raise ConfigError(f"DeepVOConfig.output_gain must be 3 finite gains > 0 (dx, dy, dyaw), got "
+                              f"{tuple(self.output_gain)}: use (1.0, 1.0, 1.0) for none")
+        object.__setattr__(self, "output_gain", gain)
         object.__setattr__(self, "input_size", (w, h))
         object.__setattr__(self, "widths", tuple(int(v) for v in self.widths))
         object.__setattr__(self, "label_mean", tuple(float(v) for v in self.label_mean))
@@ -195,6 +205,13 @@ class DeepVONet(nn.Module):
         nn.init.zeros_(self.head.bias)
         self.register_buffer("label_mean", torch.tensor(config.label_mean, dtype=torch.float32))
         self.register_buffer("label_scale", torch.tensor(config.label_scale, dtype=torch.float32))
+        # from the config, not the state dict (files made before the gain existed load unchanged)
+        self.register_buffer("output_gain", torch.tensor(config.output_gain, dtype=torch.float32), persistent=False)
+
+    def set_output_gain(self, gain: tuple[float, float, float]) -> None:
+        """Set `DeepVOConfig.output_gain` on this network (its config and the buffer it applies)."""
+        self.config = replace(self.config, output_gain=tuple(gain))
+        self.output_gain.copy_(torch.tensor(self.config.output_gain, dtype=torch.float32))
 
     def _conv(self, c_in: int, c: int, k: int, s: int) -> list[nn.Module]:
         norm = nn.BatchNorm2d(c) if self.config.norm == "batch" else nn.GroupNorm(_groups(c), c)
@@ -220,7 +237,7 @@ class DeepVONet(nn.Module):
         out, state = self.lstm(enc, state)
         if self.config.skip:
             out = torch.cat([out, enc], dim=-1)
-        return self.label_mean + self.label_scale * self.head(out), state
+        return (self.label_mean + self.label_scale * self.head(out)) * self.output_gain, state
 
     def forward(self, pairs: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
                 ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:

@@ -18,8 +18,9 @@ Recipe (DeepVO, Wang et al. 2017; DSL Sec. II-A):
   - AdamW, warm-up then cosine learning rate (`fit`); seeded: initial weights by
     torch.manual_seed(seed), sub-sequence starts from a numpy Generator, augmentation from a torch
     Generator; bounded by `max_minutes` (a run re-planned or stopped by it is flagged);
-  - afterwards BatchNorm statistics are recomputed over un-augmented training batches and the
-    weights rounded to float16 (the file's precision) before the held-out evaluation.
+  - afterwards BatchNorm statistics are recomputed over un-augmented training batches, the
+    weights rounded to float16 (the file's precision), and the metric scale of the step fitted on
+    the training drives (`calibrate_scale`), all before the held-out evaluation.
 Held-out figures (`evaluate`, vo_metrics segment errors): t_rel over 50 m segments of the network and of
 the constant-velocity prior (the mean training increment applied every frame).
 """
@@ -69,8 +70,8 @@ class Args:
 
     seed: int = 0
     """Seeds the initial weights, the sub-sequence starts and the augmentation."""
-    steps: int = 1400
-    """Planned optimiser steps (the learning-rate schedule spans them)."""
+    steps: int = 3000
+    """Planned optimiser steps (the learning-rate schedule spans them; ~17 min on 1 thread here)."""
     max_minutes: float = 33.0
     """Safety stop of the training loop (wall clock); a stopped run is flagged and not reproducible."""
     batch: int = 8
@@ -115,6 +116,13 @@ class Args:
     threads: int = 1
     """torch CPU threads while training. On the shared 2-core machines 2 threads were 3-5x slower
     than 1 (13.7 vs 2.5 ms a pair): oversubscribed cores punish torch's thread barrier."""
+    calibrate_scale: bool = True
+    """After training and the BatchNorm recalibration, fit the gain of the dx output on the training
+    drives in eval mode (`calibrate_scale`) and store it in the weights (`DeepVOConfig.output_gain`).
+    Measured (district, the speed-drift drives, 3000 steps, seed 0): with BatchNorm's recomputed
+    population statistics the network's steps came out ~10 % short on its own training drives
+    (dx bias -0.025 m; -0.004 m with the statistics of 48-pair batches, as in training), so its
+    held-out t_rel was 12.6 %; the gain fitted on the training drives (1.11) gave 4.7 %."""
     recalibrate_batches: int = 60
     """After training, BatchNorm running statistics are recomputed (plain average) over this many
     training batches without augmentation: the running averages of the last ~10 batches of 8
@@ -326,6 +334,23 @@ def recalibrate(net: DeepVONet, data: _Prepared, args: Args, rng: np.random.Gene
     net.eval()
 
 
+def calibrate_scale(net: DeepVONet, data: _Prepared, reset_every: int | None) -> dict[str, float]:
+    """Fit and set the gain of the network's dx output (`DeepVOConfig.output_gain`) on the training
+    drives, as the network runs at inference (eval mode, LSTM reset every `reset_every` pairs):
+    least squares through the origin, g = sum(p y) / sum(p p) over every pair's predicted p and
+    true y step length. Only the metric scale of the step is fitted; the other components keep
+    gain 1. Returns the gain and the dx bias (m) on the training drives before and after."""
+    pred = np.concatenate([predict_increments(net, f, reset_every)[:, 0] for f in data.frames])
+    true = np.concatenate([y[:, 0] for y in data.labels]).astype(np.float64)
+    gain = float(pred @ true / max(float(pred @ pred), 1e-12))
+    if not (math.isfinite(gain) and gain > 0):
+        raise ConfigError(f"DeepVO scale calibration failed (gain {gain!r}): the network predicts no forward "
+                          "motion on its training drives; train longer or check the drives' labels")
+    net.set_output_gain((gain, 1.0, 1.0))
+    return {"dx_gain": round(gain, 5), "train_dx_bias_before_m": round(float((pred - true).mean()), 5),
+            "train_dx_bias_after_m": round(float((gain * pred - true).mean()), 5)}
+
+
 def step_ms(vo: DeepVO, threads: int = 1, pairs: int = 20) -> float:
     """Median wall time (ms) of one `vo(frame)` call (resize + encoder + LSTM step) on `threads`."""
     old = torch.get_num_threads()
@@ -350,10 +375,12 @@ def write_manifest_section(weights_dir: Path, section: dict[str, Any]) -> Path:
     return write_manifest_key(weights_dir, MANIFEST_KEY, section)
 
 
-def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Drive]) -> dict[str, Any]:
+def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Drive],
+          other_heldout: dict[str, Sequence[Drive]] | None = None) -> dict[str, Any]:
     """Train a fresh DeepVO on `train_drives`, evaluate it on `heldout_drives` (separate drives of
-    the training domain), write args.out/deepvo.pt and the manifest's "deepvo" section (unless
-    args.out is None). Returns the figures (the manifest section)."""
+    the training domain; the manifest's "held_out") and on each named set of `other_heldout`
+    ("held_out_NAME", same protocol and prior), write args.out/deepvo.pt and the manifest's
+    "deepvo" section (unless args.out is None). Returns the figures (the manifest section)."""
     t_start = time.perf_counter()
     old_threads = torch.get_num_threads()
     torch.set_num_threads(args.threads)
@@ -372,6 +399,8 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
             task = bar.add_task("train deepvo", total=args.steps)
             stats = fit(net, data, args, lambda s, n, loss: bar.update(task, completed=s, total=n,
                                                                        description=f"train deepvo loss {loss:.4f}"))
+        scale = calibrate_scale(net, data, args.reset_every) if args.calibrate_scale else None
+        config = net.config
         held_out = evaluate(net, held, prior, args.segment_m, args.reset_every) if held.frames else {}
         other = replace(args, reset_every=args.seq_len if args.reset_every is None else None)
         held_alt = evaluate(net, held, prior, args.segment_m, other.reset_every) if held.frames else {}
@@ -386,7 +415,7 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
                      "train_frames": int(sum(len(f) for f in data.frames)),
                      "train_metres": round(float(sum(vo_metrics.travelled(p)[-1] for p in data.poses)), 1),
                      "heldout_drives": len(held.frames)},
-            "train": stats,
+            "train": stats, "scale_calibration": scale,
             "held_out": {**held_out, "protocol": (
                 "separate drives of the training domain (not frames split from the training drives); increments "
                 f"composed from the drive's first ground-truth pose, LSTM reset_every={args.reset_every}; t_rel = "
@@ -399,6 +428,10 @@ def train(args: Args, train_drives: Sequence[Drive], heldout_drives: Sequence[Dr
             "ms_per_pair": {},
             "torch": torch.__version__,
         }
+        for name, drives in (other_heldout or {}).items():
+            more = prepare(drives, args.input_size, f"held-out drive ({name})")
+            if more.frames:
+                figures[f"held_out_{name}"] = evaluate(net, more, prior, args.segment_m, args.reset_every)
         vo = DeepVO(net, image_size, name=DEFAULT_NAME, meta=meta)
         figures["ms_per_pair"] = {"1_thread": step_ms(vo, 1), "2_threads": step_ms(vo, 2)}
         if args.out is not None:

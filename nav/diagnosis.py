@@ -48,7 +48,7 @@ from nav.cells import CellGrid
 from nav.ekf import mahalanobis, motion
 from nav.errors import ConfigError
 
-VprGate = Literal["mahalanobis", "euclidean", "innovation", "consensus"]
+VprGate = Literal["mahalanobis", "euclidean", "innovation", "consensus", "cell"]
 VoReference = Literal["all", "accepted"]
 Membership = Literal["inside", "endpoints"]
 StepRule = Literal["any", "both"]
@@ -74,7 +74,15 @@ class DiagnosisConfig:
     last `consensus_m` m carried to this step by the VO (`ConsensusGate`), against K_d: the same
     5-sigma test, but against a reference the EKF's own errors cannot move. Gated against the EKF,
     a run of wrong fixes that the filter once followed makes every later right fix look wrong and
-    the gated EKF never recovers (measured: test-2, 200 m off for the last 1.5 km)."""
+    the gated EKF never recovers (measured: test-2, 200 m off for the last 1.5 km).
+    "cell" (not the paper's): the same consensus reference, and the fix is wrong when that
+    reference lies more than K_d metres outside the square of the cell the classifier named
+    (0 inside it): the fix is a cell, so it is tested as a cell, with K_d in metres as printed.
+    The point gates above test the cell's mean with R = (30 m / sqrt(12))^2, so their 5-sigma
+    radius (43 m) passes every confusion with a neighbouring cell (30 m, or 42 m diagonally),
+    the most common confusion (measured: a cell whose frames the classifier got 8 % right had
+    58 % of its wrong answers in such neighbours, and only 44 % of its steps were flagged). Needs
+    the cell grid (`Diagnoser(cells=...)`)."""
     consensus_m: float = 50.0
     """The "consensus" gate's window, m of VO distance (the paper's K_t: one sub-trajectory)."""
     consensus_min: int = 20
@@ -154,6 +162,14 @@ def vpr_distance(z: np.ndarray, x: np.ndarray, P: np.ndarray, R: np.ndarray | No
     if gate == "mahalanobis":
         return mahalanobis(z, x[:2], P[:2, :2])  # DSL eq. (12), Sigma = P (prior)
     return mahalanobis(z, x[:2], P[:2, :2] + R)
+
+
+def distance_outside(rect: tuple[float, float, float, float], xy: np.ndarray) -> float:
+    """Distance (m) from the point xy to the rectangle (x0, y0, x1, y1); 0 inside it."""
+    x0, y0, x1, y1 = rect
+    dx = max(x0 - float(xy[0]), 0.0, float(xy[0]) - x1)
+    dy = max(y0 - float(xy[1]), 0.0, float(xy[1]) - y1)
+    return float(math.hypot(dx, dy))
 
 
 @lru_cache(maxsize=8)
@@ -345,17 +361,22 @@ class ConsensusGate:
 class Diagnoser:
     """Both DSL diagnoses, step by step, and the per-step record the DSL map is built from.
 
-    obs_cov: the EKF's R (2 x 2, m^2), needed by the "innovation" and "consensus" gates."""
+    obs_cov: the EKF's R (2 x 2, m^2), needed by the "innovation", "consensus" and "cell" gates.
+    cells: the place-cell grid, needed by the "cell" gate."""
 
-    def __init__(self, config: DiagnosisConfig = DiagnosisConfig(), obs_cov: np.ndarray | None = None) -> None:
-        if config.vpr_gate in ("innovation", "consensus") and obs_cov is None:
+    def __init__(self, config: DiagnosisConfig = DiagnosisConfig(), obs_cov: np.ndarray | None = None,
+                 cells: CellGrid | None = None) -> None:
+        if config.vpr_gate in ("innovation", "consensus", "cell") and obs_cov is None:
             raise ConfigError(f"diagnosis: vpr_gate {config.vpr_gate!r} needs the EKF's observation covariance: "
                               "pass obs_cov=EKFConfig(...).R")
+        if config.vpr_gate == "cell" and cells is None:
+            raise ConfigError("diagnosis: vpr_gate 'cell' needs the place-cell grid: pass cells=CellGrid(...)")
         self.config = config
         self._R = None if obs_cov is None else np.asarray(obs_cov, dtype=float)
+        self._cells = cells
         self.vo = VODiagnoser(config)
         self._consensus = ConsensusGate(config.consensus_m, config.consensus_min) \
-            if config.vpr_gate == "consensus" else None
+            if config.vpr_gate in ("consensus", "cell") else None
         self._rec: dict[str, list] = {k: [] for k in RECORD_KEYS}
 
     def step(self, vo_increment: np.ndarray | None, vpr_cell: int, vpr_xy: np.ndarray,
@@ -370,8 +391,17 @@ class Diagnoser:
         if self._consensus is not None:
             self._consensus.step(None if vo_invalid else vo_increment)
             c = self._consensus.reference(float(ref[2]))
-            gate, ref = ("consensus", np.array([c[0], c[1], ref[2]])) if c is not None else ("innovation", ref)
-        d = math.nan if invalid else vpr_distance(xy, ref, ekf_cov, self._R, gate)
+            if c is not None:
+                ref = np.array([c[0], c[1], ref[2]])
+                gate = "consensus" if gate == "consensus" else "cell"
+            else:
+                gate = "innovation"
+        if invalid:
+            d = math.nan
+        elif gate == "cell":
+            d = distance_outside(self._cells.rect(int(vpr_cell)), ref[:2])
+        else:
+            d = vpr_distance(xy, ref, ekf_cov, self._R, gate)
         fault = invalid or d > cfg.K_d  # DSL eq. (12): fault if d(k) > K_d; an unusable fix is a fault too
         if self._consensus is not None and not invalid:
             self._consensus.add(xy)
@@ -475,7 +505,7 @@ def diagnose(log: Mapping[str, np.ndarray], grid: CellGrid, config: DiagnosisCon
         raise ConfigError("diagnose: log arrays must be vo_increment (N, 3), vpr_cell (N,), vpr_xy (N, 2), "
                           f"ekf_x (N, 3), ekf_P (N, 3, 3); got {inc.shape}, {cell.shape}, {xy.shape}, "
                           f"{X.shape}, {P.shape}")
-    diag = Diagnoser(config, obs_cov)
+    diag = Diagnoser(config, obs_cov, grid)
     for k in range(n):
         bad_vo = k > 0 and not np.all(np.isfinite(inc[k]))
         diag.step(inc[k] if k > 0 else None, int(cell[k]), xy[k], X[k], P[k], vo_invalid=bad_vo)

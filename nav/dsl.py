@@ -91,7 +91,7 @@ class DSLObserver:
         self._start = np.asarray(start_pose, dtype=float).reshape(-1)
         self._ekf = DSLFilter(config.ekf)
         self._ekf.reset(self._start, config.start_cov)  # ConfigError on a bad start pose
-        self._diag = Diagnoser(config.diagnosis, config.ekf.R)
+        self._diag = Diagnoser(config.diagnosis, config.ekf.R, grid)
         self._log: dict[str, list] = {"vo_increment": [], "vpr_xy": [], "ekf_x": [], "ekf_prior_x": [],
                                       "ekf_prior_P": [], "ekf_P_trace": []}
         self._k = 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -120,21 +121,35 @@ def record_session(session: Session, cache: Path | None = None, show_progress: b
     return seq
 
 
-DEEPVO_TRAINING = (("train-1", 1.0), ("train-2", 1.2))
-"""DeepVO's training sessions: (route, cruise speed m/s). Adding train-3 at 0.8 m/s (so that the
-step length varies more) gave a worse network in one run (held-out t_rel 17.6 % against the
-prior's 19.8 %, against 9.9 % / 24.6 % without it): kept out. Each of train-1 and train-2 at both
-1.0 and 1.2 m/s (so that speed is not told by the roads a drive is on) was worse too (16.6 % in
-1400 steps, 10.9 % in 3000: the step length is still not learned; manifest "rejected_runs")."""
+DEEPVO_TRAINING = (("train-1", 0.0), ("train-1", math.pi), ("train-2", 0.0), ("train-2", math.pi))
+"""DeepVO's training sessions: (route, phase of the speed drift, rad), each at a 1.0 m/s cruise that
+drifts by +-30 % over every 40 m of route (`DEEPVO_SPEED`). The two drives of a route are in
+opposite phase, so at every place of the district one drive is fast where the other is slow: the
+step length can only be read from the images, never from where the robot is. The shipped network
+(`tnr train deepvo`, 3000 steps, 20 min): held-out t_rel 4.66 % against the prior's 20.54 % (and
+2.86 % against 19.78 % on the same held-out drive with a drifting speed). Rejected before
+(manifest "rejected_runs"): train-1 at 1.0 m/s and train-2 at 1.2 (each route at one speed, so
+the road told the speed; held-out t_rel 9.9 % against the prior's 24.6 %, and the network's step
+lengths were the training mean, 9 % too long on the 1.0 m/s held-out drive); adding train-3 at
+0.8 m/s (17.6 %); each route at both 1.0 and 1.2 m/s (16.6 % in 1400 steps, 10.9 % in 3000)."""
+DEEPVO_SPEED = PursuitConfig(lookahead=1.5, speed=1.0, omega_max=0.8, min_speed=0.1, speed_variation=0.3,
+                             speed_wavelength_m=40.0)
+"""The teleoperator of DeepVO's training drives: SESSION's pure pursuit with a drifting cruise."""
 DEEPVO_HELD_OUT = Session("train-3", (), replace(DEEPVO_SESSION, seed=2, max_frames=1200), offset_m=0.75,
                           reverse=True)
 """DeepVO's held-out training-domain drive: train-3's loop backwards, 0.75 m to the side, at
-1.0 m/s, its first 1200 frames (~300 m: ~1000 segments of 50 m)."""
+1.0 m/s, its first 1200 frames (~300 m: ~1000 segments of 50 m). The manifest's `held_out`."""
+DEEPVO_HELD_OUT_DRIFT = replace(DEEPVO_HELD_OUT, config=replace(
+    DEEPVO_HELD_OUT.config, pursuit=replace(DEEPVO_SPEED, speed_phase=math.pi / 2)))
+"""The same drive with the training drives' drifting cruise (1.0 m/s +-30 % over 40 m): the
+manifest's `held_out_speed_drift`. On the constant-speed drive a network that always answered the
+mean training step would lose nothing on translation; here the step length has to be measured."""
 
 
-def deepvo_sessions() -> tuple[list[Session], list[Session]]:
-    """(training, held-out) sessions of `tnr train deepvo`."""
-    return [Session(r, (), replace(DEEPVO_SESSION, speed=v)) for r, v in DEEPVO_TRAINING], [DEEPVO_HELD_OUT]
+def deepvo_sessions() -> tuple[list[Session], list[Session], list[Session]]:
+    """(training, held-out, held-out with a drifting speed) sessions of `tnr train deepvo`."""
+    return [Session(r, (), replace(DEEPVO_SESSION, pursuit=replace(DEEPVO_SPEED, speed_phase=phase)))
+            for r, phase in DEEPVO_TRAINING], [DEEPVO_HELD_OUT], [DEEPVO_HELD_OUT_DRIFT]
 
 
 PLACE_SESSION = replace(SESSION, rate_hz=2.0)

@@ -93,18 +93,24 @@ def train_deepvo(rest: list[str]) -> int:
 
     args, cache = _args_from_cli(td.Args, rest, "tnr train deepvo")
     t0 = time.perf_counter()
-    tr, ho = deepvo_sessions()
-    train_seqs, held_seqs = _record(tr, cache), _record(ho, cache)
+    tr, ho, drift = deepvo_sessions()
+    train_seqs, held_seqs, drift_seqs = _record(tr, cache), _record(ho, cache), _record(drift, cache)
     record_s = time.perf_counter() - t0
     q = train_seqs[0]
-    describe = lambda ss: [(s.route, s.config.speed, s.offset_m, "reverse" if s.reverse else "forward")  # noqa: E731
-                           for s in ss]
-    args = dataclasses.replace(args, workspace=SCENE, image_size=(q.intrinsics.width, q.intrinsics.height),
-                               rate_hz=q.rate_hz, command=" ".join(["tnr train deepvo"] + [shlex.quote(a) for a in rest]),
-                               data=f"{SCENE}, sim.dsl_data.SESSION camera and rate; training (route, m/s, offset m, "
-                                    f"direction): {describe(tr)}; held out: {describe(ho)}, first "
-                                    f"{ho[0].config.max_frames} frames (recorded in {record_s:.0f} s)")
-    figures = td.train(args, [(s.rgb, s.base_pose) for s in train_seqs], [(s.rgb, s.base_pose) for s in held_seqs])
+    def describe(sessions: list[Session]) -> list[tuple]:
+        return [(s.route, s.config.speed or s.config.pursuit.speed, s.config.pursuit.speed_variation,
+                 round(s.config.pursuit.speed_phase, 3), s.offset_m, "reverse" if s.reverse else "forward")
+                for s in sessions]
+
+    command = " ".join(["tnr train deepvo"] + [shlex.quote(a) for a in rest])
+    args = dataclasses.replace(
+        args, workspace=SCENE, image_size=(q.intrinsics.width, q.intrinsics.height), rate_hz=q.rate_hz,
+        command=command,
+        data=f"{SCENE}, sim.dsl_data.SESSION camera and rate; training (route, m/s, speed drift, drift phase rad, "
+             f"offset m, direction): {describe(tr)}; held out: {describe(ho)}, first "
+             f"{ho[0].config.max_frames} frames (recorded in {record_s:.0f} s)")
+    figures = td.train(args, [(s.rgb, s.base_pose) for s in train_seqs], [(s.rgb, s.base_pose) for s in held_seqs],
+                       {"speed_drift": [(s.rgb, s.base_pose) for s in drift_seqs]})
     print({k: figures[k] for k in ("held_out",) if k in figures})
     return 0
 

@@ -20,7 +20,17 @@ from models.deepvo import (
     round_to_storage,
     save_weights,
 )
-from models.train_deepvo import Args, fit, flip_labels, label_stats, make_batch, prepare, train, write_manifest_section
+from models.train_deepvo import (
+    Args,
+    calibrate_scale,
+    fit,
+    flip_labels,
+    label_stats,
+    make_batch,
+    prepare,
+    train,
+    write_manifest_section,
+)
 from nav.errors import ConfigError, WeightsError
 
 SMALL = DeepVOConfig(input_size=(64, 64), widths=(8, 8, 16, 16, 16, 16, 32, 32, 32), squeeze=16, hidden=32)
@@ -233,3 +243,22 @@ def test_train_writes_weights_and_figures(tmp_path):
     assert manifest["name"] == "vgg16_tnr" and manifest["deepvo"]["sha256"] == fig["sha256"]
     net, meta = load_weights(tmp_path / "deepvo.pt", workspace="synthetic")
     assert meta["image_size"] == [64, 64] and net.config.hidden == 16
+
+
+def test_scale_calibration_fits_the_step_length_on_the_training_drives_and_survives_the_file(tmp_path):
+    drive = moving_texture(60, seed=8)
+    data = prepare([drive], (64, 64))
+    true_dx = float(np.concatenate(data.labels)[:, 0].mean())
+    net = DeepVONet(replace(SMALL, label_mean=(0.8 * true_dx, 0.0, 0.0)))  # untrained: 20 % short steps
+    round_to_storage(net)
+    fig = calibrate_scale(net, data, reset_every=4)
+    assert fig["dx_gain"] == pytest.approx(1.25, rel=1e-3)
+    assert fig["train_dx_bias_before_m"] == pytest.approx(-0.2 * true_dx, rel=1e-3)
+    assert abs(fig["train_dx_bias_after_m"]) < 1e-3 * true_dx
+    net.eval()
+    x = torch.randn(1, 2, 6, 64, 64)
+    np.testing.assert_allclose(net(x)[0][0, :, 0].detach().numpy(), true_dx, rtol=1e-3)
+    loaded, _ = load_weights(save_weights(net, tmp_path / "vo.pt", {}))
+    assert loaded.config.output_gain == net.config.output_gain and torch.equal(loaded(x)[0], net(x)[0])
+    with pytest.raises(ConfigError, match="output_gain"):
+        replace(SMALL, output_gain=(0.0, 1.0, 1.0))

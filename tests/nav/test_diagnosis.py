@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from nav.cells import CellGrid
-from nav.diagnosis import (FAULT, OK, UNDETERMINED, Diagnoser, DiagnosisConfig, VODiagnoser, diagnose, dsl_map,
-                           segment_decisions, slack_for, vo_diagnose_log, waypoint_scores)
+from nav.diagnosis import (FAULT, OK, UNDETERMINED, Diagnoser, DiagnosisConfig, VODiagnoser, diagnose,
+                           distance_outside, dsl_map, segment_decisions, slack_for, vo_diagnose_log, waypoint_scores)
 from nav.ekf import DSLFilter, EKFConfig
 from nav.errors import ConfigError
 
@@ -184,7 +184,7 @@ def _gated_run(d: dict, config: DiagnosisConfig, start_offset: np.ndarray) -> tu
     start = d["pose"][0].copy()
     start[:2] += start_offset
     ekf.reset(start, np.diag([1.0, 1.0, 0.0025]))
-    diag = Diagnoser(config, ekf_cfg.R)
+    diag = Diagnoser(config, ekf_cfg.R, d["grid"])
     err = []
     for k in range(len(d["s"])):
         if k:
@@ -216,6 +216,30 @@ def test_consensus_gate_flags_a_wrong_cell_three_cells_away_and_nothing_else():
     assert np.all(faults[100:120])
     assert faults[:100].mean() == 0.0 and faults[120:].mean() == 0.0
     assert np.max(err) < 15.0
+
+
+def test_cell_gate_flags_a_neighbouring_cell_that_the_point_gates_let_through():
+    """Fixes one cell over (30 m) for 40 steps in the middle of a cell: inside the consensus gate's
+    5-sigma radius (43 m with 30 m cells), so it lets most through (measured: flags 22-25 %); the
+    cell gate, which asks whether the consensus lies more than K_d = 5 m outside the named cell,
+    flags all of them, and neither raises a false alarm on the clean drive (seeds 0-2)."""
+    for seed in range(3):
+        d = drive(seed, wrong=(150, 190), wrong_dx_cells=1)  # s = 45-57 m: x 45-57 in [45, 75]
+        point, _ = _gated_run(d, DiagnosisConfig(vpr_gate="consensus"), np.zeros(2))
+        cell, err = _gated_run(d, DiagnosisConfig(vpr_gate="cell"), np.zeros(2))
+        assert point[150:190].mean() < 0.5
+        assert np.all(cell[150:190]) and not np.any(cell[:150]) and not np.any(cell[190:])
+        clean, _ = _gated_run(drive(seed), DiagnosisConfig(vpr_gate="cell"), np.zeros(2))
+        assert not np.any(clean) and np.max(err) < 10.0
+
+
+def test_cell_gate_needs_the_grid_and_measures_the_distance_outside_the_square():
+    with pytest.raises(ConfigError, match="cells=CellGrid"):
+        Diagnoser(DiagnosisConfig(vpr_gate="cell"), EKFConfig().R)
+    rect = (0.0, 0.0, 30.0, 30.0)
+    assert distance_outside(rect, np.array([10.0, 20.0])) == 0.0
+    assert distance_outside(rect, np.array([36.0, 10.0])) == pytest.approx(6.0)
+    assert distance_outside(rect, np.array([-3.0, 34.0])) == pytest.approx(5.0)  # a corner: 3-4-5
 
 
 def test_accepted_reference_keeps_wrong_fixes_out_of_the_vo_diagnosis():

@@ -32,6 +32,7 @@ def test_region_rows_score_the_map_against_the_visited_shifted_cells():
     # found {1}; truly shifted and visited {1, 2}: precision 1, recall 1/2
     assert row["precision"] == 1.0 and row["recall"] == 0.5 and row["f1"] == pytest.approx(2 / 3)
     assert (row["n_shifted_true"], row["n_shifted_found"], row["n_visited"]) == (2, 1, 3)
+    assert (row["cells_found"], row["cells_shifted"], row["cells_aged"]) == ([1], [1, 2], [])
     # the classifier is always right and the VO exact: no network aged anywhere
     assert (row["n_aged"], row["aged_precision"], row["aged_recall"]) == (0, 0.0, 1.0)
 
@@ -47,6 +48,23 @@ def test_aged_cells_are_where_the_classifier_was_mostly_wrong():
     (row,) = region_rows([run], DiagnosisConfig())
     assert (row["n_aged"], row["n_aged_shifted"], row["n_aged_unshifted"]) == (1, 1, 0)
     assert row["aged_precision"] == 0.0 and row["aged_recall"] == 0.0  # the map found cell 1, not 2
+    # the aged cells as a map: {2} against the shifted {1, 2}: what knowing the failures would give
+    assert (row["oracle_precision"], row["oracle_recall"]) == (1.0, 0.5)
+
+
+def test_a_control_drive_splits_the_hurt_cells_into_shifted_and_neighbouring_ones():
+    run = _run()
+    run.shifted_true = np.array([False, True, False, False])  # only cell 1 shifted
+    run.vpr_cell = run.vpr_cell.copy()  # (_run shares one array for the predicted and true cells)
+    for c, frac in ((1, 0.7), (2, 0.6), (0, 0.6)):  # the classifier wrong on 70 / 60 / 60 % of their steps
+        idx = np.flatnonzero(run.true_cell == c)
+        run.vpr_cell[idx[:int(frac * len(idx))]] = 3
+    run.control_top1 = np.array([0.2, 0.9, 0.8, np.nan])  # cell 0 was weak in the training domain too
+    (row,) = region_rows([run], DiagnosisConfig())
+    assert (row["n_hurt_shifted"], row["n_hurt_unshifted"]) == (1, 1)  # cell 1; cell 2 (a neighbour)
+    assert row["top1_per_cell"][1]["control"] == 0.9
+    assert row["top1_per_cell"][1]["test"] == pytest.approx(0.3, abs=0.02)
+    assert row["top1_per_cell"][0]["shifted"] is False
 
 
 def test_path_rows_give_the_aligned_ate_of_both_paths_and_the_vo_alone():

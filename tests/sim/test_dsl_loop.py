@@ -1,8 +1,10 @@
-"""The DSL diagnoser online beside the teleoperator on the district, with the shipped networks: a
-heavily shifted cell on the drive is found by the DSL map's VPR part, and the cells before it are
-not. (The VO part is not asserted: with 30 m cells the VO diagnosis of DSL Sec. II-D compares
-start-to-goal distances against cell-mean fixes up to ~15 m off, and flags nearly every window at
-K_d = 5 m: see nav.diagnosis and the issue note.)"""
+"""The DSL diagnoser online beside the teleoperator on the district, with the shipped networks and
+the diagnosis the experiments run (`EXPERIMENT_DIAGNOSIS`): a heavily shifted cell on the drive is
+found by the DSL map's VPR part, and the cells before it are not. (The VO part is not asserted: its
+200 m windows do not close on this 150 m stretch; see sim.dsl_experiments.EXPERIMENT_DIAGNOSIS.)
+Measured: the classifier's top-1 in the shifted cell is 0.08, and 58 % of its wrong answers name a
+neighbouring cell; the cell gate flags 65 % of the cell's steps (the consensus gate, used before
+the scale-calibrated DeepVO, 44 %), the cells before it 0 % and 12 %."""
 
 import numpy as np
 import pytest
@@ -10,11 +12,10 @@ import pytest
 import scenes
 from models import deepvo, place_classifier
 from models.features import load_default
-from nav.diagnosis import DiagnosisConfig
 from nav.dsl import DSLConfig, DSLObserver
 from scenes.route import Route
 from sim.dsl_data import SESSION
-from sim.dsl_experiments import _for_vo
+from sim.dsl_experiments import EXPERIMENT_DIAGNOSIS, _for_vo
 from sim.perturb.outdoor import CellShift
 from sim.teach import TeachConfig, teach
 from sim.world import World
@@ -34,7 +35,7 @@ def run():
     grid = spec.cells
     vpc = place_classifier.load_default(grid=grid, workspace="district",
                                         image_size=(SESSION.camera.width, SESSION.camera.height))
-    config = DSLConfig(diagnosis=DiagnosisConfig(vpr_gate="innovation"), gate_updates=True)
+    config = DSLConfig(diagnosis=EXPERIMENT_DIAGNOSIS, gate_updates=True)
     obs = DSLObserver(lambda f: vo(_for_vo(vo, f.image)), lambda f: vpc(f.image), vpc.table, grid,
                       np.array([world.pose().x, world.pose().y, world.pose().yaw]), config)
     teach_config = TeachConfig(spacing=2.0, turn_deg=90.0, pursuit=SESSION.pursuit, observe_hz=SESSION.rate_hz)
@@ -49,7 +50,6 @@ def test_the_heavily_shifted_cell_is_found_by_the_vpr_diagnosis_and_the_cells_be
     grid, result = run
     m = result.observer_outputs["dsl"]["map"]
     shifted = int(SHIFTED[4:])
-    print({c: (int(m.n_steps[c]), round(float(m.fraction[c]), 2), round(float(m.vo_fraction[c]), 2), round(float(m.vpr_fraction[c]), 2)) for c in range(40) if m.n_steps[c]})
     assert m.shifted_vpr[shifted]
     assert not m.shifted_vpr[4] and not m.shifted_vpr[5]
 

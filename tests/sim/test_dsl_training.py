@@ -17,7 +17,7 @@ def test_overrides_are_typed_like_the_defaults():
     assert args == train_place_classifier.Args() and cache == Path("/tmp/x")
 
 
-@pytest.mark.parametrize("argv, said", [(["--steps", "abc"], "--steps 'abc': give int like the default 1400"),
+@pytest.mark.parametrize("argv, said", [(["--steps", "abc"], "--steps 'abc': give int like the default 3000"),
                                         (["--strides", "1,x"], "--strides '1,x': give comma-separated ints")])
 def test_a_malformed_override_is_a_usage_error_naming_the_flag(argv, said, capsys):
     with pytest.raises(SystemExit) as exc:
