@@ -150,7 +150,10 @@ class DeepVOConfig:
         if unknown:
             raise WeightsError(f"{source}: unknown DeepVOConfig field(s) {unknown}; known: {sorted(known)}")
         kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**kw)
+        try:
+            return cls(**kw)
+        except ConfigError as exc:
+            raise WeightsError(f"{source}: {exc}. {_FIX}") from exc
 
 
 def correlation(f1: torch.Tensor, f2: torch.Tensor, d: int) -> torch.Tensor:

@@ -262,3 +262,8 @@ def test_scale_calibration_fits_the_step_length_on_the_training_drives_and_survi
     assert loaded.config.output_gain == net.config.output_gain and torch.equal(loaded(x)[0], net(x)[0])
     with pytest.raises(ConfigError, match="output_gain"):
         replace(SMALL, output_gain=(0.0, 1.0, 1.0))
+    blob = torch.load(tmp_path / "vo.pt", weights_only=True)
+    blob["config"]["output_gain"] = [float("nan"), 1.0, 1.0]
+    torch.save(blob, tmp_path / "bad.pt")
+    with pytest.raises(WeightsError, match=r"bad\.pt.*output_gain"):
+        load_weights(tmp_path / "bad.pt")
