@@ -36,6 +36,7 @@ import numpy as np
 
 from nav.errors import ConfigError, TeachMapError
 from nav.offset import histogram_peak
+from nav.orb import ORBSettings, PointFeatures, check_orb_fields, detect, ratio_matches
 from nav.teachmap import TeachMap
 from nav.types import CameraIntrinsics, Command, Frame
 
@@ -44,23 +45,14 @@ _TURNING = 0.001
 
 
 @dataclass(frozen=True)
-class BearNavConfig:
+class BearNavConfig(ORBSettings):
     """Bear-Nav parameters; defaults are stroll_bearnav's (cfg/navigator.cfg, featureExtraction.cfg,
-    src/navigator.cpp) and OpenCV's ORB defaults. Pixel constants are at the reference camera
-    (`reference_width_px`, `reference_hfov_deg`) and scaled to the navigator's camera."""
+    src/navigator.cpp) and OpenCV's ORB defaults (the ORB fields, from `nav.orb.ORBSettings`:
+    500 keypoints, which is also stroll_bearnav's featureExtraction.cfg targetKeypoints, scale
+    1.2, 8 levels, border and patch 31 px, FAST threshold 20). Pixel constants are at the
+    reference camera (`reference_width_px`, `reference_hfov_deg`) and scaled to the navigator's
+    camera."""
 
-    n_features: int = 500
-    """ORB keypoints per image (stroll_bearnav featureExtraction.cfg targetKeypoints 500; also ORB's default)."""
-    scale_factor: float = 1.2
-    """ORB pyramid scale between levels (OpenCV default)."""
-    n_levels: int = 8
-    """ORB pyramid levels (OpenCV default)."""
-    edge_threshold: int = 31
-    """ORB border (px) where no keypoints are detected (OpenCV default; keep >= patch_size)."""
-    patch_size: int = 31
-    """ORB descriptor patch (px, OpenCV default)."""
-    fast_threshold: int = 20
-    """ORB's FAST corner threshold (grey levels, OpenCV default)."""
     ratio: float = 0.7
     """Ratio test: keep a keyframe feature's best match if its Hamming distance is below ratio x
     the second best (navigator.cfg matchingRatio 0.7)."""
@@ -94,16 +86,14 @@ class BearNavConfig:
     the width it fixes the reference focal length (554 px) that scales the steering gain."""
 
     def __post_init__(self) -> None:
-        for name, minimum in (("n_features", 1), ("n_levels", 1), ("edge_threshold", 0), ("patch_size", 2),
-                              ("fast_threshold", 0), ("n_bins", 1), ("min_good_features", 0),
-                              ("reference_width_px", 1)):
+        check_orb_fields("BearNavConfig", self.__dict__)
+        for name, minimum in (("n_bins", 1), ("min_good_features", 0), ("reference_width_px", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
                 raise ConfigError(f"BearNavConfig.{name} = {value!r} is invalid: it must be an integer >= {minimum}")
         if self.n_bins % 2 == 0:
             raise ConfigError(f"BearNavConfig.n_bins = {self.n_bins} is invalid: it must be odd so that one bin "
                               f"is centred on 0 px (stroll_bearnav: 41)")
-        self._check("scale_factor", self.scale_factor > 1.0, "must be > 1")
         self._check("ratio", 0.0 < self.ratio <= 1.0, "must be in (0, 1] (stroll_bearnav: 0.7)")
         self._check("bin_width_px_ref", self.bin_width_px_ref > 0.0, "must be > 0 px (stroll_bearnav: 20)")
         self._check("max_dy_px_ref", self.max_dy_px_ref >= 0.0, "must be >= 0 px (stroll_bearnav: 50)")
@@ -130,21 +120,8 @@ class BearNavConfig:
                 self.pixel_turn_gain_ref * self.reference_fx_px / intrinsics.fx)
 
     def make_orb(self) -> cv2.ORB:
-        """The ORB detector and descriptor these settings describe."""
-        return cv2.ORB_create(nfeatures=self.n_features, scaleFactor=self.scale_factor, nlevels=self.n_levels,
-                              edgeThreshold=self.edge_threshold, patchSize=self.patch_size,
-                              fastThreshold=self.fast_threshold)
-
-
-@dataclass(frozen=True)
-class PointFeatures:
-    """Keypoints of one image: positions (P, 2) float32 px (x right, y down) and ORB descriptors (P, 32) uint8."""
-
-    xy: np.ndarray
-    descriptors: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.xy)
+        """The ORB detector and descriptor these settings describe (nav.orb)."""
+        return self.make()
 
 
 @dataclass(frozen=True)
@@ -158,27 +135,6 @@ class FeatureOffset:
     """Matches that passed the ratio test."""
     n_votes: int
     """Matches in the peak bin and its neighbours (navigator.cpp countReal): the correct ones."""
-
-
-def detect(orb: cv2.ORB, gray: np.ndarray) -> PointFeatures:
-    """ORB keypoints and descriptors of a grayscale uint8 image."""
-    kps, des = orb.detectAndCompute(gray, None)
-    if des is None or not kps:
-        return PointFeatures(np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8))
-    return PointFeatures(np.array([k.pt for k in kps], dtype=np.float32), des)
-
-
-def ratio_matches(key: PointFeatures, query: PointFeatures, ratio: float,
-                  matcher: cv2.DescriptorMatcher | None = None) -> np.ndarray:
-    """(Q, 2) index pairs (keyframe feature, query feature) whose nearest query descriptor (Hamming)
-    is closer than `ratio` x the second nearest. Each keyframe feature looks for its match in the
-    query, as navigator.cpp does (knnMatch(map, current))."""
-    if len(key) == 0 or len(query) < 2:
-        return np.zeros((0, 2), dtype=int)
-    matcher = matcher if matcher is not None else cv2.BFMatcher(cv2.NORM_HAMMING)
-    knn = matcher.knnMatch(key.descriptors, query.descriptors, k=2)
-    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    return np.array(pairs, dtype=int).reshape(-1, 2)
 
 
 def feature_offset(key: PointFeatures, query: PointFeatures, pairs: np.ndarray, n_bins: int,

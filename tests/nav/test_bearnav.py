@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from nav.bearnav import BearNav, BearNavConfig, PointFeatures, detect, feature_offset, ratio_matches
+from nav.bearnav import BearNav, BearNavConfig, feature_offset
+from nav.orb import PointFeatures, detect, ratio_matches
 from nav.errors import ConfigError, TeachMapError
 from nav.teachmap import TeachMap
 from nav.types import CameraIntrinsics, Frame, Odometry
