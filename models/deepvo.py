@@ -38,7 +38,7 @@ training ran on this shared 2-core machine, so read them as ratios):
     | 128x96  | 64x2x2      | 1.16 M | 13.3 (10.8)          | 2.1 s (0.56 s)          |
     | 160x120 | 64x2x3      | 1.23 M | 21.6 (11.4)          | 3.4 s (0.87 s)          |
 96 x 72 was chosen for the training budget (first measured at ~1400 steps in ~33 min on the shared
-machine; the shipped run, 3000 steps, took 17 min on one otherwise idle thread); the held-out
+machine; the shipped run, 3000 steps on one thread, took 20 min: manifest "train.seconds"); the held-out
 figures are in models/weights/manifest.json ("deepvo").
 
 Camera frames are HxWx3 uint8 RGB of the camera the weights were trained with (`image_size`,

@@ -71,7 +71,7 @@ class Args:
     seed: int = 0
     """Seeds the initial weights, the sub-sequence starts and the augmentation."""
     steps: int = 3000
-    """Planned optimiser steps (the learning-rate schedule spans them; ~17 min on 1 thread here)."""
+    """Planned optimiser steps (the learning-rate schedule spans them; 17-20 min on 1 thread here)."""
     max_minutes: float = 33.0
     """Safety stop of the training loop (wall clock); a stopped run is flagged and not reproducible."""
     batch: int = 8

@@ -84,9 +84,10 @@ class DiagnosisConfig:
     58 % of its wrong answers in such neighbours, and only 44 % of its steps were flagged). Needs
     the cell grid (`Diagnoser(cells=...)`)."""
     consensus_m: float = 50.0
-    """The "consensus" gate's window, m of VO distance (the paper's K_t: one sub-trajectory)."""
+    """The window of the "consensus" and "cell" gates' reference, m of VO distance (the paper's
+    K_t: one sub-trajectory)."""
     consensus_min: int = 20
-    """Fixes the "consensus" gate needs in its window; with fewer it gates like "innovation"."""
+    """Fixes the "consensus" and "cell" gates need in their window; with fewer they gate like "innovation"."""
     vo_reference: VoReference = "all"
     """Which fixes the VO diagnosis compares the VO with: "all" valid fixes (default: the paper says
     nothing) or only those the VPR diagnosis "accepted" (not the paper's: a fix already diagnosed
@@ -322,7 +323,7 @@ class StepFlags:
 
 
 class ConsensusGate:
-    """The reference of the "consensus" VPR gate: the fixes of the last `window_m` m of VO distance,
+    """The reference of the "consensus" and "cell" VPR gates: the fixes of the last `window_m` m of VO distance,
     each carried to the current step by the VO's own motion since it was taken (dead reckoning,
     rotated into the world by the EKF heading), and their coordinate-wise median. Every valid fix
     enters, whatever its verdict, so the reference never depends on earlier decisions."""
@@ -393,8 +394,7 @@ class Diagnoser:
             c = self._consensus.reference(float(ref[2]))
             if c is not None:
                 ref = np.array([c[0], c[1], ref[2]])
-                gate = "consensus" if gate == "consensus" else "cell"
-            else:
+            else:  # too few fixes in the window yet: gate against the EKF
                 gate = "innovation"
         if invalid:
             d = math.nan

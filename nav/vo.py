@@ -29,7 +29,7 @@ same; its monocular mode cannot).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -111,7 +111,6 @@ class VOResult:
     n_matches: int = 0
     n_with_depth: int = 0
     n_inliers: int = 0
-    stats: dict = field(default_factory=dict)
 
     def tracking(self) -> dict[str, float]:
         """The tracking statistics as plain numbers (the tuning agent's observation)."""

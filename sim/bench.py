@@ -79,7 +79,7 @@ def dsl_speed(steps: int = 3000, frames: int = 50) -> dict:
             times.append((time.perf_counter() - t0) * 1e3)
         return times
 
-    times = per_step(DSLExperimentConfig().dsl)  # the experiments' diagnosis: consensus gate, 200 m windows
+    times = per_step(DSLExperimentConfig().dsl)  # the experiments' diagnosis: cell gate, 200 m windows
     paper = per_step(DSLConfig())
     out: dict = {"diagnoser_ms_per_step": float(np.median(times)), "diagnoser_ms_p99": float(np.percentile(times, 99)),
                  "diagnoser_paper_config_ms_per_step": float(np.median(paper))}

@@ -132,8 +132,7 @@ step length can only be read from the images, never from where the robot is. The
 the road told the speed; held-out t_rel 9.9 % against the prior's 24.6 %, and the network's step
 lengths were the training mean, 9 % too long on the 1.0 m/s held-out drive); adding train-3 at
 0.8 m/s (17.6 %); each route at both 1.0 and 1.2 m/s (16.6 % in 1400 steps, 10.9 % in 3000)."""
-DEEPVO_SPEED = PursuitConfig(lookahead=1.5, speed=1.0, omega_max=0.8, min_speed=0.1, speed_variation=0.3,
-                             speed_wavelength_m=40.0)
+DEEPVO_SPEED = replace(SESSION.pursuit, speed_variation=0.3, speed_wavelength_m=40.0)
 """The teleoperator of DeepVO's training drives: SESSION's pure pursuit with a drifting cruise."""
 DEEPVO_HELD_OUT = Session("train-3", (), replace(DEEPVO_SESSION, seed=2, max_frames=1200), offset_m=0.75,
                           reverse=True)

@@ -26,7 +26,7 @@ import numpy as np
 
 from nav.atomic import atomic_write
 from nav.cells import CellGrid
-from nav.diagnosis import FAULT, UNDETERMINED, Diagnoser, DiagnosisConfig, slack_for, vo_diagnose_log
+from nav.diagnosis import FAULT, UNDETERMINED, Diagnoser, DiagnosisConfig, dsl_map, slack_for, vo_diagnose_log
 from nav.dsl import DSLConfig, DSLObserver
 from nav.ekf import DSLFilter, EKFConfig, motion, run_filter
 from nav.errors import ConfigError
@@ -162,6 +162,11 @@ def run_route(route: str, config: DSLExperimentConfig, vo, vpc, cache: Path, sho
                     true_shifted_cells(config.shifts, grid, route), visited_cells(seq, grid), wall, control)
 
 
+def in_shifted_cell(run: RouteRun) -> np.ndarray:
+    """(N,) bool: whether each step's true cell is one the test domain shifted (ground truth)."""
+    return run.shifted_true[np.clip(run.true_cell, 0, None)] & (run.true_cell >= 0)
+
+
 def per_cell_top1(predicted: np.ndarray, true: np.ndarray, n_cells: int) -> np.ndarray:
     """(n_cells,) fraction of the steps in each cell whose predicted cell is the true one (NaN: none)."""
     inside = true >= 0
@@ -284,8 +289,7 @@ def injected_rows(runs: list[RouteRun], config: DSLExperimentConfig, table: np.n
     preds, truths = {"online": [], "paper": []}, []
     for r in runs:
         inc = r.out["vo_increment"].copy()
-        aged = r.shifted_true[np.clip(r.true_cell, 0, None)] & (r.true_cell >= 0)
-        inc[aged, :2] *= INJECTED_VO_SCALE
+        inc[in_shifted_cell(r), :2] *= INJECTED_VO_SCALE
         rr = replay(r, inc, table, grid, config.dsl)
         preds["online"].append(rr.out["vo_state"])
         preds["paper"].append(vo_diagnose_log(inc, table[r.true_cell, :2], r.true_cell, diag))
@@ -295,24 +299,22 @@ def injected_rows(runs: list[RouteRun], config: DSLExperimentConfig, table: np.n
              "gate": "-", **dsl_metrics.table1_counts(np.concatenate(v), truth)} for p, v in preds.items()]
 
 
+AGED_TOP1 = 0.5
+"""The classifier aged in a cell when its top-1 over the cell's steps is below this (the DSL map's
+majority rule); it was hurt by the test domain when, besides, its top-1 on the control drive is
+at least this."""
+
+
 def aged_cells(run: RouteRun, diag: DiagnosisConfig) -> np.ndarray:
     """Per cell (bool): whether a network really aged there on this session (ground truth): the
-    classifier's top-1 over the cell's steps below 0.5, or the VO actually faulty on at least half
-    of its decided steps there (the DSL map's own majority rule, applied to the true errors)."""
+    classifier's top-1 over the cell's steps below `AGED_TOP1`, or the VO actually faulty on at
+    least `diag.shift_fraction` of its decided steps there (the DSL map's own rule, `dsl_map`,
+    applied to the true errors)."""
     n = len(run.shifted_true)
-    c = run.true_cell
-    inside = c >= 0
-    vo = vo_truth(run, diag)[inside]
-    vo_dec = np.bincount(c[inside], weights=(vo != UNDETERMINED).astype(float), minlength=n)
-    vo_bad = np.bincount(c[inside], weights=(vo == FAULT).astype(float), minlength=n)
-    vpc_aged = np.nan_to_num(per_cell_top1(run.vpr_cell, c, n), nan=1.0) < 0.5
-    vo_aged = (vo_dec > 0) & (vo_bad >= 0.5 * np.maximum(vo_dec, 1))
-    return vpc_aged | vo_aged
-
-
-HURT_TOP1 = 0.5
-"""A cell's classifier is hurt by the test domain when its top-1 there is below this on the test
-session (the DSL map's majority rule) and at least this on the control drive."""
+    vpc_aged = np.nan_to_num(per_cell_top1(run.vpr_cell, run.true_cell, n), nan=1.0) < AGED_TOP1
+    vo_map = dsl_map(run.true_cell, vo_truth(run, diag), np.zeros(len(run.true_cell), bool), n,
+                     replace(diag, min_steps=1))
+    return vpc_aged | vo_map.shifted_vo
 
 
 def region_rows(runs: list[RouteRun], diag: DiagnosisConfig) -> list[dict[str, Any]]:
@@ -324,7 +326,7 @@ def region_rows(runs: list[RouteRun], diag: DiagnosisConfig) -> list[dict[str, A
     no network noticed lowers its recall: a diagnosis reading the networks' outputs can find such
     a cell only by a false alarm (so the oracle is a reference, not a bound).
     With a control drive (`RouteRun.control_top1`), the cells whose classifier was hurt by the
-    test domain (`HURT_TOP1`) are split into shifted cells and unshifted ones (the shift seen
+    test domain (`AGED_TOP1`) are split into shifted cells and unshifted ones (the shift seen
     from a neighbouring cell: the camera sees 30 m and more ahead, one cell and beyond)."""
     rows = []
     for r in runs:
@@ -345,13 +347,13 @@ def region_rows(runs: list[RouteRun], diag: DiagnosisConfig) -> list[dict[str, A
                     "cells_shifted": np.flatnonzero(r.shifted_true & r.visited).tolist(),
                     "cells_aged": np.flatnonzero(aged & r.visited).tolist()})
         # the place classifier's top-1 on this test session, inside and outside the shifted cells
-        inside = r.shifted_true[np.clip(r.true_cell, 0, None)] & (r.true_cell >= 0)
+        inside = in_shifted_cell(r)
         hit = r.vpr_cell == r.true_cell
         row["vpc_top1_shifted"] = float(hit[inside].mean()) if inside.any() else float("nan")
         row["vpc_top1_unshifted"] = float(hit[~inside].mean()) if (~inside).any() else float("nan")
         if r.control_top1 is not None:
             test = per_cell_top1(r.vpr_cell, r.true_cell, len(r.visited))
-            hurt = r.visited & (np.nan_to_num(test, nan=1.0) < HURT_TOP1) & (np.nan_to_num(r.control_top1) >= HURT_TOP1)
+            hurt = r.visited & (np.nan_to_num(test, nan=1.0) < AGED_TOP1) & (np.nan_to_num(r.control_top1) >= AGED_TOP1)
             row.update({"n_hurt_shifted": int((hurt & r.shifted_true).sum()),
                         "n_hurt_unshifted": int((hurt & ~r.shifted_true).sum()),
                         "top1_per_cell": {int(c): {"control": round(float(r.control_top1[c]), 3),
@@ -553,9 +555,12 @@ def run(names: list[str], out_dir: Path = Path("results/experiments"), config: D
     vo, vpc = networks(grid, (cam.width, cam.height))
     cache = Path("results/dsl/recordings")
     runs = [run_route(route, config, vo, vpc, cache, show_progress) for route in config.routes]
-    makers = {"dsl-table1": lambda: table1_rows(runs, config, vpc.table, grid) + injected_rows(runs, config, vpc.table, grid), "dsl-regions": lambda: region_rows(runs, config.dsl.diagnosis),
+    makers = {"dsl-table1": lambda: table1_rows(runs, config, vpc.table, grid) + injected_rows(runs, config, vpc.table,
+                                                                                            grid),
+              "dsl-regions": lambda: region_rows(runs, config.dsl.diagnosis),
               "dsl-path": lambda: path_rows(runs)}
-    figures = {"dsl-table1": lambda rows, p: table1_figure(rows, p, config.dsl.diagnosis.vpr_gate), "dsl-regions": lambda rows, p: map_figure(runs, grid, p),
+    figures = {"dsl-table1": lambda rows, p: table1_figure(rows, p, config.dsl.diagnosis.vpr_gate),
+               "dsl-regions": lambda rows, p: map_figure(runs, grid, p),
                "dsl-path": lambda rows, p: path_figure(runs, grid, p)}
     wall = time.perf_counter() - t0
     results = {}
@@ -594,6 +599,10 @@ def calibrate_vo_slack(out: Path | None = Path("results/experiments/dsl-slack-ca
     grid = scenes.build(SCENE).cells
     table = place_classifier.load_default(grid=grid, workspace=SCENE, image_size=(SESSION.camera.width,
                                                                                  SESSION.camera.height)).table
+    def flagged(states: np.ndarray) -> float:
+        decided = states != UNDETERMINED
+        return float(np.mean(states[decided] == FAULT)) if decided.any() else float("nan")
+
     rows = []
     for session in deepvo_sessions()[0]:
         gt = record_session(session, Path("results/dsl/recordings")).base_pose
@@ -603,11 +612,6 @@ def calibrate_vo_slack(out: Path | None = Path("results/experiments/dsl-slack-ca
         b = a + drift_frames
         for z, k_t in settings:
             cfg = DiagnosisConfig(vo_slack_m=slack_for(EKFConfig().vpr_std_m, z), K_t=k_t)
-
-            def flagged(states: np.ndarray) -> float:
-                decided = states != UNDETERMINED
-                return float(np.mean(states[decided] == FAULT)) if decided.any() else float("nan")
-
             pursuit = session.config.pursuit
             row = {"route": session.route, "speed_m_s": session.config.speed or pursuit.speed,
                    "speed_variation": pursuit.speed_variation, "speed_phase": round(pursuit.speed_phase, 3),
