@@ -62,7 +62,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from nav.atomic import atomic_write
-from models.features import file_sha256, read_manifest_file, weights_digest
+from models.features import file_sha256, read_blob, read_manifest_file, weights_digest
 from nav.errors import ConfigError, WeightsError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -324,17 +324,7 @@ def load_weights(path: str | Path, input_size: tuple[int, int] | None = None,
     foreign file, or one made for another `input_size` or `workspace` (when given), raises
     WeightsError naming the file, the field and the fix."""
     path = Path(path)
-    if not path.is_file():
-        raise WeightsError(f"DeepVO weight file {path} does not exist. {_FIX}")
-    try:
-        blob = torch.load(io.BytesIO(path.read_bytes()), map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated or foreign file surfaces as several exception types
-        raise WeightsError(f"DeepVO weight file {path} is corrupt or not a torch file ({type(exc).__name__}). "
-                           f"{_FIX}") from exc
-    if not isinstance(blob, dict) or blob.get("format") != FILE_FORMAT:
-        got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise WeightsError(f"{path} is not a DeepVO weight file (format {got!r}, expected {FILE_FORMAT!r}): it may be "
-                           f"another network's weights. {_FIX}")
+    blob = read_blob(path, "DeepVO weight file", FILE_FORMAT, _FIX)
     config = DeepVOConfig.from_dict(dict(blob["config"]), source=f"DeepVO weight file {path}")
     meta = dict(blob.get("meta") or {})
     if input_size is not None and tuple(int(v) for v in input_size) != config.input_size:

@@ -183,6 +183,23 @@ class FeatureExtractor:
         return np.concatenate(gs), np.concatenate(ss)
 
 
+def read_blob(path: str | Path, what: str, file_format: str, fix: str) -> dict[str, Any]:
+    """The dict a trainer saved with torch.save under {"format": file_format, ...}: a missing,
+    corrupt or foreign file is a WeightsError naming `what` (e.g. "DeepVO weight file"), the path and `fix`."""
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"{what} {path} does not exist. {fix}")
+    try:
+        blob = torch.load(io.BytesIO(path.read_bytes()), map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated or foreign file surfaces as several exception types
+        raise WeightsError(f"{what} {path} is corrupt or not a torch file ({type(exc).__name__}). {fix}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != file_format:
+        got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
+        raise WeightsError(f"{path} is not a {what} (format {got!r}, expected {file_format!r}): it may be another "
+                           f"network's weights. {fix}")
+    return blob
+
+
 def _read_weights(path: Path) -> Any:
     if not path.is_file():
         raise WeightsError(f"weight file {path} does not exist. Fix: run `tnr train features` to make "

@@ -85,14 +85,33 @@ def detect(orb: cv2.ORB, gray: np.ndarray) -> PointFeatures:
     return PointFeatures(np.array([k.pt for k in kps], dtype=np.float32), des)
 
 
+def nearest_two(key: PointFeatures, query: PointFeatures,
+                matcher: cv2.DescriptorMatcher | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each key feature, its nearest query feature (index) and the Hamming distances to the
+    nearest and the second nearest (P,) each; key features without two neighbours are left out
+    (index -1). The ratio test of any ratio is then a comparison (`ratio_pairs`)."""
+    if len(key) == 0 or len(query) < 2:
+        return np.full(len(key), -1), np.zeros(len(key)), np.zeros(len(key))
+    matcher = matcher if matcher is not None else cv2.BFMatcher(cv2.NORM_HAMMING)
+    knn = matcher.knnMatch(key.descriptors, query.descriptors, k=2)
+    idx, d1, d2 = np.full(len(key), -1), np.zeros(len(key)), np.zeros(len(key))
+    for m in knn:
+        if len(m) == 2:
+            i = m[0].queryIdx
+            idx[i], d1[i], d2[i] = m[0].trainIdx, m[0].distance, m[1].distance
+    return idx, d1, d2
+
+
+def ratio_pairs(nearest: tuple[np.ndarray, np.ndarray, np.ndarray], ratio: float) -> np.ndarray:
+    """(Q, 2) index pairs (key, query) of `nearest_two`'s answer that pass Lowe's test at `ratio`."""
+    idx, d1, d2 = nearest
+    keep = (idx >= 0) & (d1 < ratio * d2)
+    return np.column_stack([np.flatnonzero(keep), idx[keep]]).astype(int).reshape(-1, 2)
+
+
 def ratio_matches(key: PointFeatures, query: PointFeatures, ratio: float,
                   matcher: cv2.DescriptorMatcher | None = None) -> np.ndarray:
     """(Q, 2) index pairs (key feature, query feature) whose nearest query descriptor (Hamming) is
     closer than `ratio` x the second nearest (Lowe's test; ORB-SLAM3's mfNNratio). Each key feature
     looks for its match in the query (as stroll_bearnav's knnMatch(map, current))."""
-    if len(key) == 0 or len(query) < 2:
-        return np.zeros((0, 2), dtype=int)
-    matcher = matcher if matcher is not None else cv2.BFMatcher(cv2.NORM_HAMMING)
-    knn = matcher.knnMatch(key.descriptors, query.descriptors, k=2)
-    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    return np.array(pairs, dtype=int).reshape(-1, 2)
+    return ratio_pairs(nearest_two(key, query, matcher), ratio)

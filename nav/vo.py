@@ -29,7 +29,7 @@ same; its monocular mode cannot).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -68,6 +68,11 @@ class ORBVOConfig:
     """RANSAC reprojection threshold, px (at the image's resolution)."""
     ransac_iterations: int = 200
     """RANSAC iterations (seeded by OpenCV's own fixed RNG: the same frames give the same answer)."""
+    max_step_m: float = 1.0
+    """A frame-to-frame camera translation above this (m) is not believed: tracking lost for the
+    frame ("implausible_motion"; a PnP on a few wrong matches can put the camera kilometres away)."""
+    max_turn_deg: float = 45.0
+    """Likewise for a frame-to-frame rotation above this (deg)."""
     depth_range_m: tuple[float, float] = (0.1, 40.0)
     """Depths (m) trusted for lifting a keypoint to 3-D; outside it (sky, far plane) a match is dropped."""
     mount_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -83,8 +88,10 @@ class ORBVOConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ConfigError(f"ORBVOConfig.{name} = {v!r} is invalid: it must be an integer >= {lo}")
-        if not (isinstance(self.ransac_px, (int, float)) and math.isfinite(self.ransac_px) and self.ransac_px > 0):
-            raise ConfigError(f"ORBVOConfig.ransac_px = {self.ransac_px!r} is invalid: it must be > 0 px")
+        for name, unit in (("ransac_px", "px"), ("max_step_m", "m"), ("max_turn_deg", "deg")):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"ORBVOConfig.{name} = {v!r} is invalid: it must be > 0 {unit}")
         lo, hi = self.depth_range_m
         if not (0 <= lo < hi):
             raise ConfigError(f"ORBVOConfig.depth_range_m = {self.depth_range_m!r} is invalid: give (near, far) m, "
@@ -186,50 +193,122 @@ class ORBVO:
 
     def _track(self, key: PointFeatures, key_depth: np.ndarray, cur: PointFeatures) -> VOResult:
         c = self.config
-        out = VOResult(False, "", n_features=len(cur))
         if len(key) < c.min_inliers or len(cur) < c.min_inliers:
-            out.reason = "too_few_features"
-            return out
-        pairs = ratio_matches(key, cur, c.ratio, self._matcher)
-        out.n_matches = len(pairs)
-        if len(pairs) < c.min_inliers:
-            out.reason = "too_few_matches"
-            return out
-        uv = key.xy[pairs[:, 0]].astype(np.float64)
-        iu = np.clip(np.round(uv[:, 0]).astype(int), 0, key_depth.shape[1] - 1)
-        iv = np.clip(np.round(uv[:, 1]).astype(int), 0, key_depth.shape[0] - 1)
-        z = key_depth[iv, iu].astype(np.float64)
-        lo, hi = c.depth_range_m
-        good = np.isfinite(z) & (z > lo) & (z < hi)
-        out.n_with_depth = int(good.sum())
-        if out.n_with_depth < c.min_inliers:
-            out.reason = "too_few_matches_with_depth"
-            return out
-        K = self.K
-        pts3 = np.column_stack([(uv[good, 0] - K[0, 2]) * z[good] / K[0, 0],
-                                (uv[good, 1] - K[1, 2]) * z[good] / K[1, 1], z[good]])
-        pts2 = cur.xy[pairs[good, 1]].astype(np.float64)
-        ok, rvec, tvec, inliers = cv2.solvePnPRansac(pts3, pts2, K, None, iterationsCount=c.ransac_iterations,
-                                                     reprojectionError=c.ransac_px, confidence=0.999,
-                                                     flags=cv2.SOLVEPNP_EPNP)
-        n_in = 0 if inliers is None else len(inliers)
-        out.n_inliers = n_in
-        if not ok or n_in < c.min_inliers:
-            out.reason = "too_few_inliers"
-            return out
-        idx = inliers.reshape(-1)
-        rvec, tvec = cv2.solvePnPRefineLM(pts3[idx], pts2[idx], K, None, rvec, tvec)
-        R, _ = cv2.Rodrigues(rvec)
-        T = np.eye(4)  # X_cur = R X_prev + t  ->  the current camera in the previous frame: [R^T, -R^T t]
-        T[:3, :3] = R.T
-        T[:3, 3] = -R.T @ tvec.reshape(3)
-        if not np.all(np.isfinite(T)):
-            out.reason = "non_finite_pose"
-            return out
-        out.ok, out.reason, out.T_prev_cur = True, "ok", T
-        out.increment = planar_increment(T, np.asarray(c.mount_xyz))
-        return out
+            return VOResult(False, "too_few_features", n_features=len(cur))
+        return pose_from_matches(key, key_depth, cur, ratio_matches(key, cur, c.ratio, self._matcher), c, self.K)
 
     def __call__(self, frame: Frame) -> np.ndarray | None:
         r = self.step(frame.image, frame.depth)
         return r.increment if r.ok else None
+
+
+def pose_from_matches(key: PointFeatures, key_depth: np.ndarray, cur: PointFeatures, pairs: np.ndarray,
+                      config: ORBVOConfig, K: np.ndarray) -> VOResult:
+    """The current camera's motion from (key feature, current feature) index `pairs`: the key
+    frame's matched keypoints lifted to 3-D with its depth, PnP with RANSAC against the current
+    keypoints, refined on the inliers. Tracking failures come back as a VOResult with ok False."""
+    c = config
+    out = VOResult(False, "", n_features=len(cur))
+    if len(key) < c.min_inliers or len(cur) < c.min_inliers:
+        out.reason = "too_few_features"
+        return out
+    out.n_matches = len(pairs)
+    if len(pairs) < c.min_inliers:
+        out.reason = "too_few_matches"
+        return out
+    uv = key.xy[pairs[:, 0]].astype(np.float64)
+    iu = np.clip(np.round(uv[:, 0]).astype(int), 0, key_depth.shape[1] - 1)
+    iv = np.clip(np.round(uv[:, 1]).astype(int), 0, key_depth.shape[0] - 1)
+    z = key_depth[iv, iu].astype(np.float64)
+    lo, hi = c.depth_range_m
+    good = np.isfinite(z) & (z > lo) & (z < hi)
+    out.n_with_depth = int(good.sum())
+    if out.n_with_depth < c.min_inliers:
+        out.reason = "too_few_matches_with_depth"
+        return out
+    pts3 = np.column_stack([(uv[good, 0] - K[0, 2]) * z[good] / K[0, 0],
+                            (uv[good, 1] - K[1, 2]) * z[good] / K[1, 1], z[good]])
+    pts2 = cur.xy[pairs[good, 1]].astype(np.float64)
+    ok, rvec, tvec, inliers = cv2.solvePnPRansac(pts3, pts2, K, None, iterationsCount=c.ransac_iterations,
+                                                 reprojectionError=c.ransac_px, confidence=0.999,
+                                                 flags=cv2.SOLVEPNP_EPNP)
+    n_in = 0 if inliers is None else len(inliers)
+    out.n_inliers = n_in
+    if not ok or n_in < c.min_inliers:
+        out.reason = "too_few_inliers"
+        return out
+    idx = inliers.reshape(-1)
+    rvec, tvec = cv2.solvePnPRefineLM(pts3[idx], pts2[idx], K, None, rvec, tvec)
+    R, _ = cv2.Rodrigues(rvec)
+    T = np.eye(4)  # X_cur = R X_prev + t  ->  the current camera in the previous frame: [R^T, -R^T t]
+    T[:3, :3] = R.T
+    T[:3, 3] = -R.T @ tvec.reshape(3)
+    if not np.all(np.isfinite(T)):
+        out.reason = "non_finite_pose"
+        return out
+    turn = math.degrees(math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))))
+    if float(np.linalg.norm(T[:3, 3])) > c.max_step_m or turn > c.max_turn_deg:
+        out.reason = "implausible_motion"
+        return out
+    out.ok, out.reason, out.T_prev_cur = True, "ok", T
+    out.increment = planar_increment(T, np.asarray(c.mount_xyz))
+    return out
+
+
+@dataclass(frozen=True)
+class ActionGrid:
+    """The tuning agent's action space (Mamba-DQN Sec. 3.5.2; the grid of its public code, paper
+    001's README): ORB scale factor 1.10-1.39 in steps of 0.01 (30), pyramid levels 2-8 (7),
+    nearest-neighbour ratio 0.60-0.89 in steps of 0.01 (30): 6300 actions. Index order: scale
+    slowest, ratio fastest, `index = (i_scale * 7 + i_levels) * 30 + i_ratio`."""
+
+    scales: tuple[float, ...] = tuple(round(1.10 + 0.01 * i, 2) for i in range(30))
+    levels: tuple[int, ...] = tuple(range(2, 9))
+    ratios: tuple[float, ...] = tuple(round(0.60 + 0.01 * i, 2) for i in range(30))
+
+    @property
+    def sizes(self) -> tuple[int, int, int]:
+        return len(self.scales), len(self.levels), len(self.ratios)
+
+    @property
+    def n(self) -> int:
+        a, b, c = self.sizes
+        return a * b * c
+
+    def check(self, action: int) -> int:
+        integer = isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_))
+        if not integer or not 0 <= action < self.n:
+            raise ConfigError(f"action {action!r} is outside the action space: an integer in [0, {self.n}) "
+                              f"({' x '.join(map(str, self.sizes))} grid of scale, levels, ratio)")
+        return int(action)
+
+    def split(self, action: int) -> tuple[int, int, int]:
+        """(i_scale, i_levels, i_ratio) of an action index."""
+        a = self.check(action)
+        _, nl, nr = self.sizes
+        return a // (nl * nr), (a // nr) % nl, a % nr
+
+    def join(self, i_scale: int, i_levels: int, i_ratio: int) -> int:
+        _, nl, nr = self.sizes
+        return (int(i_scale) * nl + int(i_levels)) * nr + int(i_ratio)
+
+    def params(self, action: int) -> tuple[float, int, float]:
+        """(scale factor, levels, ratio) of an action index."""
+        i, j, k = self.split(action)
+        return self.scales[i], self.levels[j], self.ratios[k]
+
+    def index(self, scale: float, levels: int, ratio: float) -> int:
+        """The action nearest to (scale, levels, ratio)."""
+        pick = lambda values, v: int(np.argmin(np.abs(np.asarray(values, float) - v)))  # noqa: E731
+        return self.join(pick(self.scales, scale), pick(self.levels, levels), pick(self.ratios, ratio))
+
+    def config(self, action: int, base: ORBVOConfig = ORBVOConfig()) -> ORBVOConfig:
+        """`base` with the action's three parameters."""
+        s, lv, r = self.params(action)
+        return replace(base, scale_factor=s, n_levels=lv, ratio=r)
+
+
+ACTIONS = ActionGrid()
+DEFAULT_ACTION = ACTIONS.index(1.2, 8, 0.89)
+"""The fixed defaults on the grid: ORB-SLAM3's scale 1.2 and 8 levels, ratio 0.89 (the grid's top;
+the VO's own default is 0.9, off the grid), as the public code's default action."""

@@ -18,13 +18,14 @@ except Exception as exc:  # the GL layer raises ImportError, AttributeError or O
         f"no working OpenGL for MUJOCO_GL={os.environ['MUJOCO_GL']!r} ({type(exc).__name__}: {exc}): use "
         f"MUJOCO_GL=egl with the EGL/Mesa libraries installed (apt-get install libegl1 libgl1-mesa-dri)") from exc
 
-from scenes import campus, district, lab  # noqa: E402
+from scenes import campus, corridor, district, lab  # noqa: E402
 from scenes.spec import SceneSpec  # noqa: E402
 
 _BUILDERS: dict[str, tuple[Callable[..., SceneSpec], tuple[str, ...]]] = {
     "lab": (lab.build, tuple(lab.VARIANTS)),
     "campus": (campus.build, tuple(campus.VARIANTS)),
     "district": (district.build, tuple(district.VARIANTS)),
+    "corridor": (corridor.build, tuple(corridor.VARIANTS)),
 }
 
 

@@ -82,11 +82,25 @@ def _train(rest: list[str]) -> int:
         from sim.training_views import train_features
 
         return train_features(rest[1:])
+    if rest[:1] == ["agent"]:
+        from sim import agent_training
+
+        return agent_training.main(rest[1:])
     from sim import dsl_training
 
     if rest[:1] == ["deepvo"]:
         return dsl_training.train_deepvo(rest[1:])
     return dsl_training.train_place_classifier(rest[1:])
+
+
+def _record(args: argparse.Namespace) -> int:
+    from sim import tuning_data
+    for name in args.only or []:
+        tuning_data.by_name(name)  # an unknown name fails before anything is recorded
+    paths = tuning_data.record_all(Path(args.cache), args.only)
+    for spec, path in zip([s for s in tuning_data.SEQUENCES if not args.only or s.name in args.only], paths):
+        print(f"{spec.split:5s} {spec.name:20s} {spec.analogue:55s} {path}")
+    return 0
 
 
 def _eval(rest: list[str]) -> int:
@@ -133,7 +147,12 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--out", default=None, help="results folder (default results/<sweep name>)")
     w.add_argument("--retry-failed", action="store_true", help="run the trials recorded as failed again")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
-    sub.add_parser("train", help="train networks: `tnr train features|deepvo|place-classifier [...]`", add_help=False)
+    sub.add_parser("train", help="train networks: `tnr train features|deepvo|place-classifier|agent [...]`",
+                   add_help=False)
+    rec = sub.add_parser("record", help="record sequences: `tnr record tuning` (the tuning agent's 15 sequences)")
+    rec.add_argument("what", choices=["tuning"])
+    rec.add_argument("--only", nargs="*", default=None, help="names of sequences to record (default: all)")
+    rec.add_argument("--cache", default="results/tuning/sequences")
     sub.add_parser("eval", help="evaluate networks: `tnr eval features [--weights FILE]`", add_help=False)
     sub.add_parser("bench", help="benchmarks: `tnr bench speed`", add_help=False)
     sub.add_parser("experiment", help="the papers' experiments: `tnr experiment NAME|all`", add_help=False)
@@ -143,8 +162,8 @@ def main(argv: list[str] | None = None) -> int:
         cmd, rest = None, []
     try:
         if cmd == "train":
-            if rest[:1] not in (["features"], ["deepvo"], ["place-classifier"]):
-                p.error("usage: tnr train features|deepvo|place-classifier [options]")
+            if rest[:1] not in (["features"], ["deepvo"], ["place-classifier"], ["agent"]):
+                p.error("usage: tnr train features|deepvo|place-classifier|agent [options]")
             return _train(rest)
         if cmd == "eval":
             if rest[:1] != ["features"]:
@@ -163,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.cmd == "sweep":
             return _sweep(args)
+        if args.cmd == "record":
+            return _record(args)
         return _teach(args)
     except TnrError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -19,7 +19,7 @@ import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -31,12 +31,14 @@ from nav.dsl import DSLConfig, DSLObserver
 from nav.ekf import DSLFilter, EKFConfig, motion, run_filter
 from nav.errors import ConfigError
 from nav.types import Frame, Odometry
+from nav.vo import ORBVO, ORBVOConfig
 from sim import dsl_metrics
 from sim.experiments import _commit
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, TEST_ROUTES, Session, record_session, true_shifted_cells, visited_cells
 from sim.perturb.outdoor import CellShift
 from nav.progress import progress_bar
 from sim.recorder import RecordConfig
+from sim.robot import CAMERA_MOUNT
 
 # DSL Table I, percent
 TABLE1_PAPER = {"vo": {"tp": 69.0, "tn": 31.0, "fp": 0.0, "fn": 0.0, "correct": 100.0},
@@ -91,6 +93,11 @@ class DSLExperimentConfig:
     a fix diagnosed faulty does not update the online EKF (else a run of wrong fixes from a
     shifted cell drags the estimate tens of metres away and every later step is charged to the
     wrong cell); the vanilla path of dsl-path is the replay with every fix."""
+    vo: Literal["deepvo", "orb"] = "deepvo"
+    """The diagnoser's visual odometry: the shipped DeepVO, or the ORB VO (nav.vo) with metric depth,
+    for which the sessions are recorded with the camera's depth on (`session_for`)."""
+    orb: ORBVOConfig = field(default_factory=lambda: ORBVOConfig(mount_xyz=CAMERA_MOUNT))
+    """The ORB VO's settings when vo = "orb" (ORB-SLAM3's defaults; the robot's camera mount)."""
     control: bool = True
     """Also drive each test route in the training domain (the control drive, cached like the test
     session) and classify its frames, so dsl-regions can tell the cells where the shifts hurt the
@@ -130,14 +137,32 @@ def _for_vo(vo, image: np.ndarray) -> np.ndarray:
     return image if image.shape[:2] == (h, w) else cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
 
 
+def session_for(config: DSLExperimentConfig) -> RecordConfig:
+    """The sessions' recorder config: `config.session`, with depth on for the ORB VO."""
+    if config.vo not in ("deepvo", "orb"):
+        raise ConfigError(f"DSLExperimentConfig.vo = {config.vo!r}: choose 'deepvo' or 'orb'")
+    if config.vo == "orb" and not config.session.camera.depth:
+        return replace(config.session, camera=replace(config.session.camera, depth=True))
+    return config.session
+
+
 def run_route(route: str, config: DSLExperimentConfig, vo, vpc, cache: Path, show_progress: bool = True) -> RouteRun:
-    """Record (or load) the test session of `route` and run the DSL observer over its frames."""
+    """Record (or load) the test session of `route` and run the DSL observer over its frames; `vo`
+    is DeepVO (frames area-resized to its camera) unless config.vo is "orb" (then it is built here)."""
     import scenes
 
     grid = scenes.build(SCENE, route).cells
-    seq = record_session(Session(route, config.shifts, config.session), cache, show_progress)
+    session = session_for(config)
+    seq = record_session(Session(route, config.shifts, session), cache, show_progress)
     t0 = time.perf_counter()
-    vo.reset()
+    if config.vo == "orb":
+        orb = ORBVO(seq.intrinsics, config.orb)
+        read_vo = orb
+    else:
+        vo.reset()
+
+        def read_vo(frame: Frame):
+            return vo(_for_vo(vo, frame.image))
     cells: list[int] = []
 
     def classify(frame):
@@ -145,7 +170,7 @@ def run_route(route: str, config: DSLExperimentConfig, vo, vpc, cache: Path, sho
         cells.append(int(cell))
         return cell, probs
 
-    obs = DSLObserver(lambda frame: vo(_for_vo(vo, frame.image)), classify, vpc.table, grid, seq.base_pose[0], config.dsl)
+    obs = DSLObserver(read_vo, classify, vpc.table, grid, seq.base_pose[0], config.dsl)
     with progress_bar(show_progress) as bar:
         task = bar.add_task(f"DSL on {route}", total=len(seq))
         for i in range(len(seq)):
@@ -155,7 +180,7 @@ def run_route(route: str, config: DSLExperimentConfig, vo, vpc, cache: Path, sho
     wall = time.perf_counter() - t0
     control = None
     if config.control:
-        clean = record_session(Session(route, (), config.session), cache, show_progress)
+        clean = record_session(Session(route, (), session), cache, show_progress)
         top1, _ = vpc.batch(list(clean.rgb))
         control = per_cell_top1(top1, grid.cell_of(clean.base_pose[:, :2]), grid.n_cells)
     return RouteRun(route, seq.base_pose, out, np.asarray(cells), grid.cell_of(seq.base_pose[:, :2]),

@@ -438,9 +438,12 @@ def _overridden(config: TrialConfig, overrides: dict[str, Any]) -> TrialConfig:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="tnr experiment", description=__doc__.splitlines()[0])
     from sim.dsl_experiments import COLUMNS as DSL_EXPERIMENTS
+    from sim.tune_experiments import EXPERIMENTS as TUNE_EXPERIMENTS
 
-    p.add_argument("name", choices=sorted(EXPERIMENTS) + sorted(DSL_EXPERIMENTS) + ["dsl", "all"],
-                   help="an experiment, `dsl` (the three DSL ones, sharing one run per test route) or `all`")
+    p.add_argument("name", choices=sorted(EXPERIMENTS) + sorted(DSL_EXPERIMENTS) + sorted(TUNE_EXPERIMENTS)
+                   + ["dsl", "tune", "all"],
+                   help="an experiment, `dsl` (the three DSL ones, sharing one run per test route), `tune` (the "
+                        "tuning agent's four) or `all`")
     p.add_argument("--out", type=Path, default=Path("results/experiments"))
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=None)
@@ -450,8 +453,17 @@ def main(argv: list[str] | None = None) -> int:
                         "write into another --out")
     args = p.parse_args(argv)
     overrides = parse_overrides(args.set)
-    names = {"all": list(EXPERIMENTS) + list(DSL_EXPERIMENTS), "dsl": list(DSL_EXPERIMENTS)}.get(args.name, [args.name])
+    names = {"all": list(EXPERIMENTS) + list(DSL_EXPERIMENTS) + list(TUNE_EXPERIMENTS), "dsl": list(DSL_EXPERIMENTS),
+             "tune": list(TUNE_EXPERIMENTS)}.get(args.name, [args.name])
     dsl = [n for n in names if n in DSL_EXPERIMENTS]
+    tune = [n for n in names if n in TUNE_EXPERIMENTS]
+    if tune and overrides:
+        raise ConfigError("--set changes SSM-Nav scenario fields; the tuning experiments take theirs from "
+                          "sim.tune_experiments and sim.agent_training")
+    for name in tune:
+        result = TUNE_EXPERIMENTS[name](args.out)
+        print((args.out / f"{name}.md").read_text())
+        print(f"wrote {args.out / name}.json / .md in {result.get('wall_s', 0):.0f} s")
     if dsl and overrides:
         raise ConfigError("--set changes SSM-Nav scenario fields; the DSL experiments take their configuration "
                           "from sim.dsl_experiments.DSLExperimentConfig")

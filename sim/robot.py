@@ -90,6 +90,11 @@ class RobotSpec:
         return mjcf.from_path(str(path))
 
 
+CAMERA_MOUNT = (0.45, 0.0, 0.55)
+"""The testbed robot's camera in its base frame, the base on the ground (m): 0.45 m ahead of the
+axle, 0.55 m up (nav.vo.ORBVOConfig.mount_xyz)."""
+
+
 def husky_like(camera: CameraConfig = CameraConfig()) -> RobotSpec:
     """A robot of the Clearpath Husky A200's size (SSM-Nav Sec. IV-C): 0.99 x 0.67 m, 50 kg,
     wheel radius 0.165 m, track 0.555 m; two driven wheels on hinges with velocity actuators and
@@ -125,7 +130,7 @@ def husky_like(camera: CameraConfig = CameraConfig()) -> RobotSpec:
         root.actuator.add("velocity", name=f"{side}_motor", joint=f"{side}_wheel_joint", kv=80.0,
                           forcerange=[-120, 120], forcelimited=True)
     # MuJoCo cameras look along their -z with +y up: xyaxes (0,-1,0),(0,0,1) looks along body +x.
-    base.add("camera", name="front", pos=[0.45, 0, 0.55 - r], xyaxes=[0, -1, 0, 0, 0, 1], fovy=camera.fovy_deg)
+    base.add("camera", name="front", pos=[CAMERA_MOUNT[0], CAMERA_MOUNT[1], CAMERA_MOUNT[2] - r], xyaxes=[0, -1, 0, 0, 0, 1], fovy=camera.fovy_deg)
     return RobotSpec(root, "left_wheel_joint", "right_wheel_joint", "left_motor", "right_motor", "front", r, track)
 
 

@@ -13,7 +13,7 @@ Each perturbation gets its own generator from the world's seed, so adding one do
 random numbers of another.
 
 The registered ones, by scenario name (SSM-Nav Sec. IV-A): "lighting" (bright / dark / very dark,
-Table I), "domain-shift" (moved, removed, added objects, new posters and floors), "camera"
+Table I), "lighting-change" (lights fading mid-drive), "domain-shift" (moved, removed, added objects, new posters and floors), "camera"
 (exposure, gamma, noise, motion blur), "odometry" (encoder errors), "sideways-push" (Fig. 7),
 "start-pose" (Fig. 7), "kidnap" (Fig. 8) and, outdoors, "cell-shift" (the district's cells under
 snow, leaves, rain, changed trees, cars, construction or dusk; DSL Sec. I). To add one: a frozen
@@ -23,7 +23,7 @@ dataclass subclass with its parameters as fields, validated in `__post_init__`, 
 from sim.perturb.base import PERTURBATIONS, Perturbation, register
 from sim.perturb.displacements import Kidnap, SidewaysPush, StartPose, robot_collides
 from sim.perturb.domain_shift import FLOORS, POSTER_MODES, DomainShift, floor_texture
-from sim.perturb.lighting import LEVELS, MAX_GL_LIGHTS, TORCH_LIGHT, Lighting
+from sim.perturb.lighting import LEVELS, MAX_GL_LIGHTS, TORCH_LIGHT, Lighting, LightingChange
 from sim.perturb.outdoor import CellShift
 from sim.perturb.sensors import CameraEffects, OdometryError
 
@@ -39,6 +39,7 @@ __all__ = [
            "DomainShift",
            "Kidnap",
            "Lighting",
+           "LightingChange",
            "OdometryError",
            "Perturbation",
            "SidewaysPush",

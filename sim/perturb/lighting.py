@@ -6,7 +6,7 @@ from typing import Literal
 
 import numpy as np
 
-from sim.perturb.base import Perturbation, _as_tuple, _number, _require, register
+from sim.perturb.base import Perturbation, _as_tuple, _number, _require, _state, register
 
 # --- lighting (SSM-Nav Sec. IV-A-2, Table I) ------------------------------------------------------
 
@@ -144,3 +144,55 @@ class Lighting(Perturbation):
                  specular=[0.1 * i] * 3, attenuation=[1.0, 0.0, 0.15])
 
 
+
+
+@register("lighting-change")
+@dataclass(frozen=True)
+class LightingChange(Perturbation):
+    """Lighting that changes while the robot drives (TUM-VI's and EuRoC's lighting changes within a
+    sequence): from `at_s` seconds of sim time on, over `duration_s`, every light of the scene (its
+    diffuse, ambient and specular), the lamps' glow and the headlight's ambient fade linearly to
+    `factor` times what they were built with, then stay there. A factor above 1 brightens (MuJoCo
+    clips a light's colour at 1 per channel when it renders). Applied in on_step, so the world
+    compiles as built; a torch mounted by `Lighting` fades with the rest."""
+
+    at_s: float = 10.0
+    """When the change starts (s of sim time)."""
+    duration_s: float = 5.0
+    """How long the fade takes (s); 0: a switch."""
+    factor: float = 0.15
+    """The lights' final intensity as a fraction of the built one (0.15: a room falling dim)."""
+
+    def __post_init__(self) -> None:
+        _require(_number(self.at_s) and self.at_s >= 0.0, self, "at_s", self.at_s, "must be a time >= 0 (s)")
+        _require(_number(self.duration_s) and self.duration_s >= 0.0, self, "duration_s", self.duration_s,
+                 "must be a duration >= 0 (s)")
+        _require(_number(self.factor) and 0.0 <= self.factor <= 4.0, self, "factor", self.factor,
+                 "must be an intensity factor in [0, 4] (1: unchanged)")
+
+    def level_at(self, t: float) -> float:
+        """The intensity factor in force at time t (s)."""
+        if t <= self.at_s:
+            return 1.0
+        if self.duration_s == 0.0 or t >= self.at_s + self.duration_s:
+            return float(self.factor)
+        return float(1.0 + (self.factor - 1.0) * (t - self.at_s) / self.duration_s)
+
+    def on_reset(self, world, rng) -> None:
+        m = world.model
+        built = (m.light_diffuse.copy(), m.light_ambient.copy(), m.light_specular.copy(), m.mat_emission.copy(),
+                 m.vis.headlight.ambient.copy())
+        _state(world, self)["built"] = built
+        self._apply(world, 1.0)
+
+    def on_step(self, world, t, s, rng) -> None:
+        self._apply(world, self.level_at(t))
+
+    def _apply(self, world, f: float) -> None:
+        diffuse, ambient, specular, emission, head = _state(world, self)["built"]
+        m = world.model
+        m.light_diffuse[:] = diffuse * f
+        m.light_ambient[:] = ambient * f
+        m.light_specular[:] = specular * f
+        m.mat_emission[:] = emission * min(f, 1.0)
+        m.vis.headlight.ambient[:] = head * f

@@ -37,3 +37,11 @@ def test_teach_refuses_to_overwrite(tmp_path):
     r = _tnr("teach", "--out", str(target), cwd=tmp_path)
     assert r.returncode == 2 and "--force" in r.stderr
     assert target.read_bytes() == b"precious"
+
+
+def test_tuning_commands_refuse_bad_input_before_any_work(tmp_path):
+    r = _tnr("record", "tuning", "--only", "MH01", "--cache", str(tmp_path / "seqs"), cwd=tmp_path)
+    assert r.returncode == 2 and "no tuning sequence 'MH01'" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "seqs").exists()
+    r = _tnr("train", "agent", "--steps", "0", "--out", str(tmp_path / "a.pt"), cwd=tmp_path)
+    assert r.returncode == 2 and "--steps 0" in r.stderr and not (tmp_path / "a.pt").exists()

@@ -13,7 +13,8 @@ import scenes
 from nav.errors import ConfigError
 from nav.types import Command, Frame, Odometry, Pose2D
 from scenes.route import RouteProgress
-from sim.perturb import (PERTURBATIONS, TORCH_LIGHT, CameraEffects, CellShift, DomainShift, Kidnap, Lighting, OdometryError,
+from sim.perturb import (PERTURBATIONS, TORCH_LIGHT, CameraEffects, CellShift, DomainShift, Kidnap, Lighting, LightingChange,
+                         OdometryError,
                          SidewaysPush, StartPose, robot_collides)
 from sim.robot import CameraConfig
 from sim.world import World
@@ -414,7 +415,8 @@ def test_unknown_region_is_refused_listing_the_regions():
 def test_every_perturbation_is_registered_under_its_scenario_name():
     assert {k: v for k, v in PERTURBATIONS.items() if v.__module__.startswith("sim.perturb.")} == {
         "lighting": Lighting, "domain-shift": DomainShift, "camera": CameraEffects, "odometry": OdometryError,
-        "sideways-push": SidewaysPush, "start-pose": StartPose, "kidnap": Kidnap, "cell-shift": CellShift}
+        "sideways-push": SidewaysPush, "start-pose": StartPose, "kidnap": Kidnap, "cell-shift": CellShift,
+        "lighting-change": LightingChange}
 
 
 def test_a_wrong_region_name_fails_before_the_teach_run(tmp_path):
