@@ -473,18 +473,12 @@ MANIFEST_KEY = "agent"
 def load_default(weights_dir: Path = WEIGHTS_DIR, expect: AgentConfig | None = None) -> tuple[DQNAgent, dict]:
     """The shipped tuning agent (weights/agent.pt, the manifest's "agent" section: Mamba-DQN trained
     by `tnr train agent`), checked against the manifest's sha256; (agent, manifest section)."""
-    from models.features import file_sha256, read_manifest_file
+    from models.features import read_manifest_file, shipped_file
 
     section = read_manifest_file(weights_dir, _FIX).get(MANIFEST_KEY)
     if not isinstance(section, dict) or "file" not in section or "sha256" not in section:
         raise WeightsError(f"weights manifest {weights_dir / 'manifest.json'} has no {MANIFEST_KEY!r} section with "
                            f"'file' and 'sha256'. {_FIX}")
-    path = weights_dir / section["file"]
-    if not path.is_file():
-        raise WeightsError(f"tuning-agent weight file {path} named by the manifest does not exist. {_FIX}")
-    digest = file_sha256(path)
-    if digest != section["sha256"]:
-        raise WeightsError(f"tuning-agent weight file {path} has sha256 {digest[:16]}..., the manifest says "
-                           f"{str(section['sha256'])[:16]}...: the file was changed or damaged. {_FIX}")
+    path, _ = shipped_file(weights_dir, section, "tuning-agent weight file", _FIX)
     agent, _ = agent_from_file(path, expect)
     return agent, section

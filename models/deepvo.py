@@ -62,7 +62,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from nav.atomic import atomic_write
-from models.features import file_sha256, read_blob, read_manifest_file, weights_digest
+from models.features import file_sha256  # noqa: F401  (re-exported: train_deepvo and the tests import it here)
+from models.features import read_blob, read_manifest_file, shipped_file, weights_digest
 from nav.errors import ConfigError, WeightsError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -467,13 +468,7 @@ def load_default(image_size: tuple[int, int] | None = None, weights_dir: Path = 
                  workspace: str | None = None, reset_every: int | None = None) -> DeepVO:
     """The shipped DeepVO (models/weights/deepvo.pt), checked against the manifest's sha256."""
     section = read_manifest(weights_dir)
-    path = weights_dir / section["file"]
-    if not path.is_file():
-        raise WeightsError(f"DeepVO weight file {path} named by {weights_dir / MANIFEST} does not exist. {_FIX}")
-    digest = file_sha256(path)
-    if digest != section["sha256"]:
-        raise WeightsError(f"DeepVO weight file {path} has sha256 {digest[:16]}..., but {weights_dir / MANIFEST} says "
-                           f"{str(section['sha256'])[:16]}...: the file was changed or damaged. {_FIX}")
+    path, digest = shipped_file(weights_dir, section, "DeepVO weight file", _FIX)
     net, meta = load_weights(path, workspace=workspace)
     return DeepVO(net, image_size, name=section.get("name", DEFAULT_NAME), sha256=digest, meta=meta,
                   reset_every=reset_every)

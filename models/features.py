@@ -200,6 +200,20 @@ def read_blob(path: str | Path, what: str, file_format: str, fix: str) -> dict[s
     return blob
 
 
+def shipped_file(weights_dir: Path, section: dict[str, Any], what: str, fix: str) -> tuple[Path, str]:
+    """(path, sha256) of the weight file a manifest section names, checked against its sha256: a
+    missing or changed file is a WeightsError naming `what`, the file and `fix`."""
+    path = Path(weights_dir) / section["file"]
+    manifest = Path(weights_dir) / MANIFEST
+    if not path.is_file():
+        raise WeightsError(f"{what} {path} named by {manifest} does not exist. {fix}")
+    digest = file_sha256(path)
+    if digest != section["sha256"]:
+        raise WeightsError(f"{what} {path} has sha256 {digest[:16]}..., but {manifest} says "
+                           f"{str(section['sha256'])[:16]}...: the file was changed or damaged. {fix}")
+    return path, digest
+
+
 def _read_weights(path: Path) -> Any:
     if not path.is_file():
         raise WeightsError(f"weight file {path} does not exist. Fix: run `tnr train features` to make "
