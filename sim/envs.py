@@ -90,13 +90,16 @@ class ORBTuningEnv(gym.Env):
             elif isinstance(item, Path) or (isinstance(item, str) and item.endswith(".npz")):
                 seq, name = Sequence.load(item), str(item)
             else:
-                seq, name = tuning_data.load(str(item), cache), str(item)
+                seq, name = tuning_data.load(str(item), cache, show_progress=True), str(item)
             if not _same_camera(seq.intrinsics, cam):
                 c = seq.intrinsics
                 raise ConfigError(f"sequence {name} is from a {c.width} x {c.height} camera with a "
                                   f"{np.degrees(c.fovy):.1f} deg field of view, the environment's camera is "
                                   f"{cam.width} x {cam.height}, {np.degrees(cam.fovy):.1f} deg: record it with "
                                   "sim.tuning_data.CAMERA, or pass camera=")
+            if seq.depth is None:
+                raise ConfigError(f"sequence {name} has no depth: the ORB VO needs metric depth; record it with a "
+                                  "depth camera (sim.tuning_data.CAMERA, CameraConfig(depth=True))")
             if len(seq) < window + 1:
                 raise ConfigError(f"sequence {name} has {len(seq)} frames: a window of {window} needs at least "
                                   f"{window + 1}")

@@ -92,7 +92,31 @@ def run_grid(out: Path, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
                      f"{r['best_ate_m']:.3f} | {r['best_setting']} | {r['worst_ate_m']:.3f} | {r['worst_setting']} | "
                      f"{r['worst_over_best']:.1f} |")
     _write_text(out / "tune-grid.md", "\n".join(lines) + "\n")
+    grid_figure(rows, out / "tune-grid.png")
     return result
+
+
+def grid_figure(rows: list[dict], path: Path) -> None:
+    """Per sequence: every coarse-grid setting's ATE (dots), the defaults, the best and the worst."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(12, 4.5))
+    for i, r in enumerate(rows):
+        v = np.array(list(r["grid_ate_m"].values()))
+        ax.scatter(np.full(len(v), i) + np.linspace(-0.25, 0.25, len(v)), v, s=6, color="0.6",
+                   label="64 fixed settings" if i == 0 else None)
+        ax.scatter([i], [r["default_ate_m"]], marker="D", color="tab:red", label="defaults" if i == 0 else None)
+        ax.scatter([i], [r["best_ate_m"]], marker="v", color="tab:green", label="best" if i == 0 else None)
+    ax.set_xticks(range(len(rows)), [f"{r['sequence']} ({r['split']})" for r in rows], rotation=30, ha="right")
+    ax.set_yscale("log")
+    ax.set_ylabel("sequence ATE (m, log)")
+    ax.set_title("tune-grid: the ORB parameters matter")
+    ax.legend(fontsize=8)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
+    plt.close(fig)
 
 
 

@@ -116,7 +116,11 @@ def test_bad_input_is_refused_or_recorded(lab_seq):
     obs, r, *_ , info = env2.step(DEFAULT_ACTION)
     assert info["tracked"] == 0.0 and obs["stats"][0] == 0.0
     assert r == pytest.approx(reward(info["ate_m"]))
-    # a sequence from another camera
+    # a sequence without depth, and one from another camera
+    flat = Sequence(lab_seq.t, lab_seq.rgb, None, lab_seq.base_pose, lab_seq.cam_pos, lab_seq.cam_quat, lab_seq.odom,
+                    lab_seq.intrinsics, "lab", "default", "lab/no-depth", 10.0, 0)
+    with pytest.raises(ConfigError, match="lab/no-depth has no depth"):
+        ORBTuningEnv([flat])
     with pytest.raises(ConfigError, match="320 x 240"):
         ORBTuningEnv([lab_seq], camera=CameraIntrinsics(640, 480, np.radians(45.0)))
     with pytest.raises(ConfigError, match="window"):
