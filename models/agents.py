@@ -7,8 +7,8 @@ statistics and the action that produced them) and the actions a_0..a_{k-1} taken
   linear projection, residual where shapes allow, ReLU6), trained with the agent (Sec. 3.3: "the
   parameters of feature extraction and the decision parameters share the same training process";
   the public code freezes a random one). Departure: no BatchNorm (batch statistics and a target
-  network do not mix; MobileNetV2 has it), and 4 blocks of 16-48 channels, not 17 of 16-320, for
-  60 x 80 frames on a CPU;
+  network do not mix; MobileNetV2 has it), and an 8-channel stem with 3 stages of two blocks
+  (16, 24, 32 channels), not 17 blocks of 16-320, for 48 x 64 frames on a CPU;
 - observation embedding e_o(o_t) (frames and statistics), shifted-action embedding e_a(a_{t-1})
   (one learned embedding per parameter, summed; a start token at t = 1), absolute position
   embedding e_p(t), concatenated (Sec. 3.2, eqs. (4)-(7)) and projected to d_model;
@@ -25,7 +25,6 @@ argmax, target network value), a target network copied every `target_every` upda
 epsilon annealed linearly. The public code's defects are not copied (paper 001's README).
 """
 from __future__ import annotations
-
 
 import io
 import json
@@ -48,8 +47,10 @@ HEADS = ("flat", "factorised")
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """The Q-network's shape. Defaults: a Mamba history over k = 8 observations (the public code's
-    context length; the paper does not state k), d_model 64, the factorised head."""
+    """The Q-network's shape. Defaults (every tune-table agent's, the history observer apart): a
+    Mamba history over k = 8 observations (the public code's context length; the paper does not
+    state k), d_model 64, 2 layers, the factorised head, observations of two 48 x 64 frames, a
+    frame encoder with an 8-channel stem and stages of 16, 24 and 32 channels."""
 
     history: Literal["mamba", "gru", "transformer", "none"] = "mamba"
     k: int = 8
@@ -58,12 +59,12 @@ class AgentConfig:
     sizes: tuple[int, int, int] = (30, 7, 30)
     """The action grid (scale, levels, ratio): nav.vo.ACTIONS.sizes."""
     n_frames: int = 2
-    frame_size: tuple[int, int] = (60, 80)
+    frame_size: tuple[int, int] = (48, 64)
     n_stats: int = 11
     """Length of the observation's statistics vector (sim.envs: 8 statistics + 3 action numbers)."""
     d_model: int = 64
     n_layers: int = 2
-    encoder_channels: tuple[int, ...] = (16, 24, 32, 48)
+    encoder_channels: tuple[int, ...] = (8, 16, 24, 32)
 
     def __post_init__(self) -> None:
         if self.history not in HISTORIES:
@@ -239,6 +240,11 @@ class QNetwork(nn.Module):
         return action, v[..., 0] + sum(b.values for b in best)
 
 
+def _positions(out, index):
+    """Head outputs (a tensor, or the factorised head's list) at history positions `index`."""
+    return out[:, index] if isinstance(out, torch.Tensor) else [o[:, index] for o in out]
+
+
 # --- replay of whole histories ---------------------------------------------------------------------
 @dataclass
 class Episode:
@@ -306,7 +312,9 @@ class HistoryReplay:
 
 @dataclass(frozen=True)
 class LearnConfig:
-    """DQN hyper-parameters (the paper gives none; these are stated here and in the manifest)."""
+    """DQN hyper-parameters (the paper gives none; these are stated here and in the manifest), the
+    defaults those of every tune-table agent: an update of 16 histories every other environment
+    step from step 100 on, epsilon 1 -> 0.05 over 1000 steps."""
 
     gamma: float = 0.5
     """Discount: the action changes the VO's next statistics, never the next images; future
@@ -315,12 +323,12 @@ class LearnConfig:
     batch: int = 16
     replay_steps: int = 4000
     learning_starts: int = 100
-    train_every: int = 1
+    train_every: int = 2
     target_every: int = 100
     """Updates between copies of the online network into the target network."""
     eps_start: float = 1.0
     eps_end: float = 0.05
-    eps_steps: int = 1500
+    eps_steps: int = 1000
     """Environment steps over which epsilon falls linearly from eps_start to eps_end."""
     grad_clip: float = 10.0
 
@@ -364,8 +372,7 @@ class DQNAgent:
         prev = torch.as_tensor([x[2] for x in h])[None]
         pos = torch.arange(len(h))[None]
         out = self.online(frames, stats, prev, pos)
-        last = out[:, -1] if self.config.head == "flat" else [o[:, -1] for o in out]
-        return int(self.online.greedy(last)[0][0])
+        return int(self.online.greedy(_positions(out, -1))[0][0])
 
     def act(self, explore: bool = True) -> int:
         if explore and self.rng.random() < self.epsilon():
@@ -380,14 +387,11 @@ class DQNAgent:
         k = self.config.k
         # positions 0..k-1 are the steps' states, 1..k their next states (causal: one pass each)
         out = self.online(b["frames"], b["stats"], b["prev"], b["pos"])
-        cur = out[:, :k] if self.config.head == "flat" else [o[:, :k] for o in out]
-        nxt = out[:, 1:] if self.config.head == "flat" else [o[:, 1:] for o in out]
-        q = self.online.q_of(cur, b["act"])
+        q = self.online.q_of(_positions(out, slice(0, k)), b["act"])
         with torch.no_grad():
-            a_next, _ = self.online.greedy([o.detach() for o in nxt] if isinstance(nxt, list) else nxt.detach())
+            a_next, _ = self.online.greedy(_positions(out, slice(1, None)))
             t_out = self.target(b["frames"], b["stats"], b["prev"], b["pos"])
-            t_next = t_out[:, 1:] if self.config.head == "flat" else [o[:, 1:] for o in t_out]
-            q_next = self.target.q_of(t_next, a_next)
+            q_next = self.target.q_of(_positions(t_out, slice(1, None)), a_next)
             y = b["rew"] + c.gamma * (~b["done"]).float() * q_next
         loss = (nn.functional.smooth_l1_loss(q, y, reduction="none") * b["mask"]).sum() / b["mask"].sum()
         self.opt.zero_grad()
@@ -398,9 +402,6 @@ class DQNAgent:
         if self.updates % c.target_every == 0:
             self.target.load_state_dict(self.online.state_dict())
         return float(loss.detach())
-
-    def state(self) -> dict:
-        return {"config": asdict(self.config), "learn": asdict(self.learn_cfg), "weights": self.online.state_dict()}
 
 
 FILE_FORMAT = "tnr-tuning-agent-1"
@@ -434,15 +435,7 @@ def load_agent(path: str | Path, expect: AgentConfig | None = None, **fields) ->
     path = Path(path)
     blob = read_blob(path, "tuning-agent weight file", FILE_FORMAT, _FIX)
     config = config_from(dict(blob["config"]), f"tuning-agent weight file {path}")
-    want = asdict(expect) if expect is not None else {}
-    want.update(fields)
-    for name, value in want.items():
-        have = getattr(config, name, None)
-        value = tuple(value) if isinstance(value, list) else value
-        if have != value:
-            raise WeightsError(f"tuning-agent weight file {path} has {name} = {have!r}, not {value!r}: it was trained "
-                               f"for another {_WHAT.get(name, name)}. Fix: use weights trained with {name} = {value!r} "
-                               f"(`tnr train agent`), or configure the agent as the file ({name} = {have!r})")
+    check_fits(config, f"tuning-agent weight file {path}", **{**(asdict(expect) if expect else {}), **fields})
     net = QNetwork(config)
     try:
         net.load_state_dict(dict(blob["state_dict"]), strict=True)
@@ -450,6 +443,19 @@ def load_agent(path: str | Path, expect: AgentConfig | None = None, **fields) ->
         raise WeightsError(f"tuning-agent weight file {path} does not fit its own config "
                            f"({str(exc).splitlines()[0][:200]}). {_FIX}") from exc
     return net.eval(), dict(blob.get("meta") or {})
+
+
+def check_fits(config: AgentConfig, source: str, **fields) -> None:
+    """WeightsError naming `source` unless `config` has each given field's value (e.g.
+    sizes=ACTIONS.sizes, k=8, frame_size=(48, 64)): an agent for another action grid, history
+    length, history observer, head, frame encoder or observation."""
+    for name, value in fields.items():
+        have = getattr(config, name, None)
+        value = tuple(value) if isinstance(value, list) else value
+        if have != value:
+            raise WeightsError(f"{source} has {name} = {have!r}, not {value!r}: it was trained for another "
+                               f"{_WHAT.get(name, name)}. Fix: use weights trained with {name} = {value!r} "
+                               f"(`tnr train agent`), or configure the agent as it was ({name} = {have!r})")
 
 
 _WHAT = {"sizes": "action grid", "k": "history length", "history": "history observer", "head": "Q head",

@@ -7,7 +7,7 @@ training split of sim.tuning_data, and its greedy evaluation on a sequence.
 from __future__ import annotations
 
 import argparse
-
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from models.agents import AgentConfig, DQNAgent, LearnConfig, save_agent
+from models.agents import WEIGHTS_DIR, AgentConfig, DQNAgent, LearnConfig, check_fits, save_agent
 from models.features import file_sha256, write_manifest_key
-from nav.errors import ConfigError, WeightsError
+from nav.errors import ConfigError
 from nav.progress import progress_bar
 from sim import tuning_data
 from sim.envs import ORBTuningEnv
@@ -27,23 +27,16 @@ METHODS = {"dqn": "none", "drqn": "gru", "dqn-transformer": "transformer", "mamb
 """tune-table's agents by name: their history observer (AgentConfig.history)."""
 STEPS = 1500
 """Environment steps of one training run (150 episodes of the training split's 10 windows)."""
-FRAME_SIZE = (48, 64)
-ENCODER = (8, 16, 24, 32)
-LEARN = LearnConfig(batch=16, train_every=2, eps_steps=1000, learning_starts=100, target_every=100)
-WEIGHTS = Path("models/weights")
+LEARN = LearnConfig()
+"""The learning settings of every agent trained here (LearnConfig's defaults)."""
 
 
-def agent_config(history: str = "mamba", **kw) -> AgentConfig:
-    """The agents' shared shape (frames 48 x 64, a 4-stage encoder of 8-32 channels): each method
-    differs in its history observer only."""
-    return AgentConfig(history=history, frame_size=FRAME_SIZE, encoder_channels=ENCODER, **kw)
-
-
-def make_env(sequences=None, window: int = 30, config: AgentConfig = agent_config(), **kw) -> ORBTuningEnv:
+def make_env(sequences=None, window: int = 30, config: AgentConfig = AgentConfig(), **kw) -> ORBTuningEnv:
+    """The tuning environment with the observation `config`'s agent reads (frames, frame size)."""
     return ORBTuningEnv(sequences, window=window, n_frames=config.n_frames, frame_size=config.frame_size, **kw)
 
 
-def train(config: AgentConfig = agent_config(), learn: LearnConfig = LEARN, seed: int = 0, steps: int = STEPS,
+def train(config: AgentConfig = AgentConfig(), learn: LearnConfig = LEARN, seed: int = 0, steps: int = STEPS,
           env: ORBTuningEnv | None = None, show_progress: bool = True) -> tuple[DQNAgent, dict]:
     """Train one agent for `steps` environment steps; returns (agent, log): per-episode return and
     mean window ATE, epsilon, losses, wall time."""
@@ -80,15 +73,11 @@ def train(config: AgentConfig = agent_config(), learn: LearnConfig = LEARN, seed
     return agent, log
 
 
-def rollout(agent: DQNAgent, env: ORBTuningEnv, sequence: int = 0) -> dict:
-    """The greedy policy over one whole sequence of `env`: actions, window rewards and ATEs, and the
-    sequence ATE of the trajectory its windows compose (sim.tuning.SequenceVO.run)."""
-    if tuple(agent.config.sizes) != env.grid.sizes:
-        raise WeightsError(f"the agent was trained for a {agent.config.sizes} action grid, the environment's is "
-                           f"{env.grid.sizes}: use weights trained on this grid (`tnr train agent`)")
-    if (agent.config.n_frames, tuple(agent.config.frame_size)) != (env.n_frames, env.frame_size):
-        raise WeightsError(f"the agent reads {agent.config.n_frames} frames of {agent.config.frame_size}, the "
-                           f"environment gives {env.n_frames} of {env.frame_size}: build it with make_env(config=...)")
+def rollout(agent: DQNAgent, env: ORBTuningEnv, sequence: int = 0, score: bool = True) -> dict:
+    """The greedy policy over one whole sequence of `env`: actions, window rewards and ATEs, and
+    (`score`) the sequence ATE of the trajectory its windows compose (sim.tuning.SequenceVO.run;
+    NaN without `score`, for timings of the loop alone)."""
+    check_fits(agent.config, "the agent", sizes=env.grid.sizes, n_frames=env.n_frames, frame_size=env.frame_size)
     obs, _ = env.reset(seed=0, options={"sequence": sequence})
     agent.begin(obs)
     actions, rewards, ates = [], [], []
@@ -101,12 +90,12 @@ def rollout(agent: DQNAgent, env: ORBTuningEnv, sequence: int = 0) -> dict:
         rewards.append(r)
         ates.append(info["ate_m"])
     vo: SequenceVO = env.vos[sequence]
-    seq_ate = vo.run(actions, env.window)[0]
+    seq_ate = vo.run(actions, env.window)[0] if score else float("nan")
     return {"actions": actions, "rewards": rewards, "window_ate_m": ates, "mean_reward": float(np.mean(rewards)),
             "ate_m": seq_ate}
 
 
-def ship(path: str | Path, command: str, weights: Path = WEIGHTS) -> Path:
+def ship(path: str | Path, command: str, weights: Path = WEIGHTS_DIR) -> Path:
     """Copy a trained agent's weight file to weights/agent.pt and record it in the manifest's
     "agent" section (sha256, config, training settings, its training log's figures, `command`)."""
     import shutil
@@ -142,18 +131,24 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.steps < 1:
         raise ConfigError(f"--steps {args.steps}: must be >= 1")
+    if args.threads < 1:
+        raise ConfigError(f"--threads {args.threads}: must be >= 1")
+    shipped = args.out is None
+    out = WEIGHTS_DIR / "agent.pt" if shipped else args.out
+    if out.is_dir():
+        raise ConfigError(f"--out {out} is a directory: name the weight file to write, e.g. {out / 'agent.pt'}")
+    out.parent.mkdir(parents=True, exist_ok=True)  # before training: a bad destination costs no run
+    if not os.access(out.parent, os.W_OK):
+        raise ConfigError(f"--out {out}: cannot write into {out.parent}; choose another --out")
     torch.set_num_threads(args.threads)
-    config = agent_config(args.history, head=args.head, k=args.k)
+    config = AgentConfig(history=args.history, head=args.head, k=args.k)
     env = make_env(None, args.window, config, cache=args.cache)
     agent, log = train(config, LEARN, args.seed, args.steps, env)
-    shipped = args.out is None
-    out = WEIGHTS / "agent.pt" if shipped else args.out
-    out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"method": next(m for m, h in METHODS.items() if h == args.history), "seed": args.seed,
             "steps": args.steps, "window": args.window, "head": args.head, "train_seconds": log["wall_s"],
             "episode_return": log["episode_return"]}
     if shipped:
-        tmp = save_agent(agent, WEIGHTS / "agent.tmp.pt", meta)
+        tmp = save_agent(agent, WEIGHTS_DIR / "agent.tmp.pt", meta)
         ship(tmp, "tnr train agent " + " ".join(argv or []))
         tmp.unlink()
     else:

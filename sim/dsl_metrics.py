@@ -13,7 +13,7 @@ import numpy as np
 from nav.diagnosis import FAULT, OK, UNDETERMINED, DiagnosisConfig, vo_diagnose_log
 from nav.errors import ConfigError
 
-Align = Literal["se2", "sim2", "none"]
+Align = Literal["se2", "sim2", "se3", "none"]
 
 
 def umeyama(reference: np.ndarray, estimate: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
@@ -40,18 +40,21 @@ def umeyama(reference: np.ndarray, estimate: np.ndarray, with_scale: bool) -> tu
 
 def ate_rmse(reference_xy: np.ndarray, estimate_xy: np.ndarray, align: Align = "se2") -> float:
     """Absolute trajectory error (m): RMS of |reference - aligned estimate| over the rows where both
-    are finite, after a rigid ("se2"), similarity ("sim2") or no ("none") alignment of the estimate."""
+    are finite, after a rigid ("se2"; "se3" for (N, 3) positions), similarity ("sim2") or no ("none")
+    alignment of the estimate."""
     ref, est = np.asarray(reference_xy, dtype=float), np.asarray(estimate_xy, dtype=float)
-    if ref.shape != est.shape or ref.ndim != 2:
-        raise ConfigError(f"ate_rmse: reference and estimate must be equal (N, 2) arrays, got {ref.shape}, {est.shape}")
-    if align not in ("se2", "sim2", "none"):
-        raise ConfigError(f"ate_rmse: align = {align!r}: use 'se2', 'sim2' or 'none'")
+    if align not in ("se2", "sim2", "se3", "none"):
+        raise ConfigError(f"ate_rmse: align = {align!r}: use 'se2', 'sim2', 'se3' or 'none'")
+    dims = 3 if align == "se3" else 2
+    if ref.shape != est.shape or ref.ndim != 2 or (align != "none" and ref.shape[1] != dims):
+        raise ConfigError(f"ate_rmse: reference and estimate must be equal (N, {dims}) arrays for align = {align!r}, "
+                          f"got {ref.shape}, {est.shape}")
     ok = np.all(np.isfinite(ref), axis=1) & np.all(np.isfinite(est), axis=1)
     ref, est = ref[ok], est[ok]
     if len(ref) < (1 if align == "none" else 2):
         return float("nan")
     if align != "none":
-        R, t, s = umeyama(ref, est, with_scale=align == "sim2")
+        R, t, s = umeyama(ref, est, with_scale=align == "sim2")  # se2 / se3: rigid
         est = s * est @ R.T + t
     return float(np.sqrt(np.mean(np.sum((ref - est) ** 2, axis=1))))
 

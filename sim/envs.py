@@ -13,7 +13,7 @@ recorded sequence, the VO runs the window, and the reward scores the window's tr
 - Action: Discrete(6300), an index into `nav.vo.ACTIONS` (scale 1.10-1.39 x levels 2-8 x ratio
   0.60-0.89, the public code's grid). An index outside it raises ConfigError.
 - Observation (Dict): "frames": the window's last `n_frames` frames, grayscale, area-resized to
-  `frame_size` (H, W), uint8 (n_frames, H, W); "stats": float32, the window's tracking statistics
+  `frame_size` (H, W; default 48 x 64, what the agents read), uint8 (n_frames, H, W); "stats": float32, the window's tracking statistics
   (`sim.tuning.STAT_NAMES`) followed by the action just taken as three numbers in [0, 1]. The
   observation at reset is the first frame (repeated) with zero statistics and the default action.
 - Reward, per window: r = clip(1 - G_w / tau, -1, 1), where G_w is the window's ATE (m): the RMSE of
@@ -64,7 +64,7 @@ class ORBTuningEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, sequences: Seq[str | Path | Sequence] | None = None, window: int = 30, n_frames: int = 2,
-                 frame_size: tuple[int, int] = (60, 80), tau: float = TAU_M,
+                 frame_size: tuple[int, int] = (48, 64), tau: float = TAU_M,
                  cache: Path | None = tuning_data.DEFAULT_CACHE, base: ORBVOConfig = ORBVOConfig(),
                  grid: ActionGrid = ACTIONS, camera: CameraIntrinsics | None = None) -> None:
         super().__init__()
@@ -97,13 +97,10 @@ class ORBTuningEnv(gym.Env):
                                   f"{np.degrees(c.fovy):.1f} deg field of view, the environment's camera is "
                                   f"{cam.width} x {cam.height}, {np.degrees(cam.fovy):.1f} deg: record it with "
                                   "sim.tuning_data.CAMERA, or pass camera=")
-            if seq.depth is None:
-                raise ConfigError(f"sequence {name} has no depth: the ORB VO needs metric depth; record it with a "
-                                  "depth camera (sim.tuning_data.CAMERA, CameraConfig(depth=True))")
             if len(seq) < window + 1:
                 raise ConfigError(f"sequence {name} has {len(seq)} frames: a window of {window} needs at least "
                                   f"{window + 1}")
-            vo = SequenceVO(seq, base, grid)
+            vo = SequenceVO(seq, base, grid, name=name)
             self.names.append(name)
             self.vos.append(vo)
             self._small.append(np.stack([small_frame(g, (h, w)) for g in vo.gray]))

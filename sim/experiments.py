@@ -461,7 +461,10 @@ def main(argv: list[str] | None = None) -> int:
         raise ConfigError("--set changes SSM-Nav scenario fields; the tuning experiments take theirs from "
                           "sim.tune_experiments and sim.agent_training")
     for name in tune:
-        result = TUNE_EXPERIMENTS[name](args.out)
+        run = TUNE_EXPERIMENTS[name]
+        # tune-table and tune-window train missing agents: `--workers` at a time (default 2)
+        takes_workers = name in ("tune-table", "tune-window") and args.workers is not None
+        result = run(args.out, workers=args.workers) if takes_workers else run(args.out)
         print((args.out / f"{name}.md").read_text())
         print(f"wrote {args.out / name}.json / .md in {result.get('wall_s', 0):.0f} s")
     if dsl and overrides:

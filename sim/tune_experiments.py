@@ -7,12 +7,22 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
+import hashlib
+import multiprocessing
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
+import numpy as np
+import torch
+
+from models.agents import AgentConfig, agent_from_file, save_agent
 from nav.atomic import atomic_write
+from nav.errors import ConfigError
 from nav.progress import progress_bar
-from nav.vo import ACTIONS, DEFAULT_ACTION
+from nav.vo import ACTIONS, DEFAULT_ACTION, ORBVOConfig
 from sim import tuning_data
+from sim.agent_training import LEARN, METHODS, STEPS, make_env, rollout, train
 from sim.tuning import SequenceVO
 
 WINDOW = 30
@@ -57,8 +67,6 @@ def grid_rows(cache: Path = tuning_data.DEFAULT_CACHE, window: int = WINDOW, sho
 
 def _grid_identity() -> dict:
     """What a tune-grid result depends on: the sequences (digests), the VO's settings, the grid."""
-    from nav.vo import ORBVOConfig
-
     return {"sequences": {s.name: s.digest() for s in tuning_data.SEQUENCES}, "vo": repr(ORBVOConfig()),
             "coarse": list(COARSE), "window": WINDOW}
 
@@ -119,8 +127,6 @@ def grid_figure(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-
-
 # --- trained agents, cached --------------------------------------------------------------------
 AGENTS_DIR = Path("results/tuning/agents")
 SEEDS = 5
@@ -128,10 +134,7 @@ SEEDS = 5
 
 
 def _job_path(method: str, window: int, seed: int, head: str, agents_dir: Path) -> Path:
-    from sim.agent_training import LEARN, STEPS, agent_config, METHODS
-    import hashlib
-
-    cfg = agent_config(METHODS[method], head=head)
+    cfg = AgentConfig(history=METHODS[method], head=head)
     key = json.dumps({"config": cfg.__dict__, "learn": LEARN.__dict__, "steps": STEPS, "window": window,
                       "seed": seed, "train": [s.digest() for s in tuning_data.split("train")]},
                      sort_keys=True, default=str)
@@ -144,17 +147,12 @@ def ensure_agent(job: tuple[str, int, int, str], agents_dir: Path = AGENTS_DIR,
     """Train (method, window, seed, head) unless its weight file is there; returns the path. A job
     whose digest (config, learning settings, steps, window, seed, training sequences) changed is
     trained again under a new name: a finished run is never overwritten."""
-    import torch
-
-    from models.agents import save_agent
-    from sim.agent_training import LEARN, METHODS, STEPS, agent_config, make_env, train
-
     method, window, seed, head = job
     path = _job_path(method, window, seed, head, agents_dir)
     if path.is_file():
         return str(path)
     torch.set_num_threads(1)
-    cfg = agent_config(METHODS[method], head=head)
+    cfg = AgentConfig(history=METHODS[method], head=head)
     env = make_env(None, window, cfg, cache=cache)
     agent, log = train(cfg, LEARN, seed, STEPS, env, show_progress=False)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -166,9 +164,8 @@ def ensure_agent(job: tuple[str, int, int, str], agents_dir: Path = AGENTS_DIR,
 def train_agents(jobs: list[tuple[str, int, int, str]], workers: int = 2, agents_dir: Path = AGENTS_DIR,
                  show_progress: bool = True) -> dict[tuple, str]:
     """Every job's weight file, training the missing ones `workers` at a time (one torch thread each)."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ConfigError(f"workers = {workers!r}: train at least 1 agent at a time (--workers N, N >= 1)")
     done = {j: str(_job_path(*j, agents_dir)) for j in jobs if _job_path(*j, agents_dir).is_file()}
     todo = [j for j in jobs if j not in done]
     with progress_bar(show_progress) as bar:
@@ -199,19 +196,19 @@ def _iqr(v: list[float]) -> float:
     return float(q3 - q1)
 
 
-def evaluate_agents(paths: dict[tuple, str], window: int = WINDOW, cache: Path = tuning_data.DEFAULT_CACHE,
-                    show_progress: bool = True) -> dict[tuple, dict[str, dict]]:
-    """Greedy rollouts of every agent on every test sequence: {job: {sequence: rollout}}."""
-    from models.agents import agent_from_file
-    from sim.agent_training import make_env, rollout
-
+def evaluate_agents(paths: dict[tuple, str], cache: Path = tuning_data.DEFAULT_CACHE,
+                    show_progress: bool = True) -> tuple[dict[tuple, dict[str, dict]], dict[tuple, float]]:
+    """Greedy rollouts of every agent on every test sequence, with the window it was trained for:
+    ({job: {sequence: rollout}}, {job: its training time, s})."""
     names = [s.name for s in tuning_data.split("test")]
     out: dict[tuple, dict[str, dict]] = {}
+    train_s: dict[tuple, float] = {}
     env = None
     with progress_bar(show_progress) as bar:
         task = bar.add_task("evaluate agents", total=len(paths) * len(names))
         for job, path in sorted(paths.items()):
-            agent, _ = agent_from_file(path)
+            agent, meta = agent_from_file(path)
+            train_s[job] = float(meta.get("train_seconds", float("nan")))
             if env is None or env.frame_size != tuple(agent.config.frame_size) or env.window != job[1]:
                 env = make_env(names, job[1], agent.config, cache=cache)
             out[job] = {}
@@ -220,18 +217,16 @@ def evaluate_agents(paths: dict[tuple, str], window: int = WINDOW, cache: Path =
                 out[job][name] = {"ate_m": r["ate_m"], "mean_reward": r["mean_reward"],
                                   "actions": [list(ACTIONS.params(a)) for a in r["actions"]]}
                 bar.advance(task)
-    return out
+    return out, train_s
 
 
 def run_table(out: Path, workers: int = 2, seeds: int = SEEDS, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
     """tune-table: one row per (test sequence, method); see BENCHMARKS.md."""
-    from sim.agent_training import METHODS
-
     t0 = time.perf_counter()
     grid = load_grid(out, cache)
     best = _best_fixed(grid)
     paths = train_agents(table_jobs(seeds), workers)
-    evals = evaluate_agents(paths)
+    evals, train_s = evaluate_agents(paths, cache)
     rows, by_seq = [], {r["sequence"]: r for r in grid}
     for spec in tuning_data.split("test"):
         g = by_seq[spec.name]
@@ -260,18 +255,12 @@ def run_table(out: Path, workers: int = 2, seeds: int = SEEDS, cache: Path = tun
                       "best_agent_fraction": None if best_of_agents is None else float(np.mean(best_of_agents))}
     result = {"experiment": "tune-table", "window": WINDOW, "seeds": seeds, "best_fixed_setting": _setting(best),
               "rows": rows, "summary": summary, "wall_s": time.perf_counter() - t0,
-              "train_seconds": {f"{j[0]}-{j[3]}-s{j[2]}": _train_seconds(p) for j, p in paths.items()}}
+              "train_seconds": {f"{j[0]}-{j[3]}-s{j[2]}": v for j, v in train_s.items()}}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "tune-table.json", lambda f: f.write(json.dumps(result, indent=1).encode()))
     _write_text(out / "tune-table.md", _table_md(result, names))
     _table_figure(result, names, out / "tune-table.png")
     return result
-
-
-def _train_seconds(path: str) -> float:
-    from models.agents import load_agent
-
-    return float(load_agent(path)[1].get("train_seconds", float("nan")))
 
 
 def _table_md(result: dict, names: list[str]) -> str:
@@ -329,8 +318,6 @@ WINDOW_SEEDS = 2
 
 
 def table_jobs(seeds: int = SEEDS) -> list[tuple[str, int, int, str]]:
-    from sim.agent_training import METHODS
-
     return [(m, WINDOW, s, "factorised") for s in range(seeds) for m in METHODS] + [("mamba-dqn", WINDOW, 0, "flat")]
 
 
@@ -346,7 +333,7 @@ def run_window(out: Path, workers: int = 2, cache: Path = tuning_data.DEFAULT_CA
     t0 = time.perf_counter()
     jobs = window_jobs()
     paths = train_agents(jobs, workers)
-    evals = evaluate_agents(paths, cache=cache)
+    evals, _ = evaluate_agents(paths, cache)
     names = [s.name for s in tuning_data.split("test")]
     rows = []
     for w in WINDOWS:
@@ -357,6 +344,7 @@ def run_window(out: Path, workers: int = 2, cache: Path = tuning_data.DEFAULT_CA
                      "ate_mean_m": float(np.mean(list(per_seq.values()))), "wall_s": wall, "seeds": WINDOW_SEEDS,
                      "ate_per_sequence_m": per_seq})
     result = {"experiment": "tune-window", "rows": rows, "wall_s": time.perf_counter() - t0}
+    out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "tune-window.json", lambda f: f.write(json.dumps(result, indent=1).encode()))
     lines = ["# tune-window: frames per agent step", "",
              f"Mamba-DQN, {WINDOW_SEEDS} seeds per window. ate_m: median over the {len(names)} test sequences of the "
@@ -370,32 +358,26 @@ def run_window(out: Path, workers: int = 2, cache: Path = tuning_data.DEFAULT_CA
 
 
 def _timed_rollouts(path: str, window: int, cache: Path) -> float:
-    """Wall time (s) of greedy rollouts over the test split with a fresh VO (no memoised windows)."""
-    from models.agents import agent_from_file
-    from sim.agent_training import make_env, rollout
-
+    """Wall time (s) of greedy rollouts over the test split with a fresh VO (no memoised windows),
+    without the sequences' scoring."""
     agent, _ = agent_from_file(path)
     env = make_env([s.name for s in tuning_data.split("test")], window, agent.config, cache=cache)
     t0 = time.perf_counter()
     for i in range(len(env.vos)):
-        rollout(agent, env, i)
+        rollout(agent, env, i, score=False)
     return time.perf_counter() - t0
 
 
 # --- tune-cost -------------------------------------------------------------------------------------
-COST_RUNS = ("vo-default", "vo-agent-actions", "vo+agent")
+COST_RUNS = ("vo+agent", "vo-agent-actions", "vo-default")
+"""tune-cost's runs, in order: vo+agent first, it writes the actions vo-agent-actions replays."""
 
 
 def cost_run(kind: str, agent_path: str, window: int = WINDOW, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
     """One tune-cost measurement, in its own process (peak RSS is the process's): the VO over the
     whole test split with the defaults, with the agent's actions replayed (no network), or with the
-    agent choosing each window's action online."""
+    agent choosing each window's action online (the sequences' scoring left out of every run)."""
     import resource
-
-    import torch
-
-    from models.agents import agent_from_file
-    from sim.agent_training import make_env, rollout
 
     torch.set_num_threads(1)
     agent, _ = agent_from_file(agent_path)
@@ -412,7 +394,7 @@ def cost_run(kind: str, agent_path: str, window: int = WINDOW, cache: Path = tun
             for (s, e), a in zip(spans, actions[i]):
                 vo.window(s, e, a)
         else:
-            chosen.append(rollout(agent, env, i)["actions"])
+            chosen.append(rollout(agent, env, i, score=False)["actions"])
     wall = time.perf_counter() - t0
     if kind == "vo+agent":
         Path(agent_path + ".actions.json").write_text(json.dumps(chosen))
@@ -423,13 +405,10 @@ def run_cost(out: Path, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
     """tune-cost: wall time and peak memory of the VO alone and with the agent (seed 0's
     Mamba-DQN), each in a fresh process; the agent's own cost is vo+agent against vo-agent-actions
     (the same VO settings replayed without the network)."""
-    import subprocess
-    import sys
-
     t0 = time.perf_counter()
     path = train_agents([("mamba-dqn", WINDOW, 0, "factorised")], 1)[("mamba-dqn", WINDOW, 0, "factorised")]
     rows = []
-    for kind in ("vo+agent", "vo-agent-actions", "vo-default"):  # vo+agent first: it writes the actions
+    for kind in COST_RUNS:
         code = (f"import json, sim.tune_experiments as t; print(json.dumps(t.cost_run({kind!r}, {path!r}, "
                 f"{WINDOW}, __import__('pathlib').Path({str(cache)!r}))))")
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -439,6 +418,7 @@ def run_cost(out: Path, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
     result = {"experiment": "tune-cost", "rows": rows, "agent_overhead": overhead,
               "vs_default": by["vo+agent"]["wall_s"] / by["vo-default"]["wall_s"] - 1.0,
               "wall_s": time.perf_counter() - t0}
+    out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "tune-cost.json", lambda f: f.write(json.dumps(result, indent=1).encode()))
     lines = ["# tune-cost: the agent's cost", "",
              "The ORB VO over the whole test split (one process each, one torch thread): with the fixed defaults, "

@@ -18,15 +18,15 @@ Errors:
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
-from nav.errors import ConfigError
+from nav.errors import ConfigError, WeightsError
 from nav.orb import PointFeatures, detect, nearest_two, ratio_pairs
-from nav.vo import ACTIONS, ActionGrid, ORBVOConfig, camera_matrix, pose_from_matches
-from sim.dsl_metrics import umeyama
+from nav.vo import ACTIONS, DEFAULT_ACTION, ORBVO, ActionGrid, ORBVOConfig, camera_matrix, pose_from_matches
+from sim.dsl_metrics import ate_rmse
 from sim.recorder import Sequence
 
 # MuJoCo's camera axes (x right, y up, looking along -z) -> OpenCV's (x right, y down, along +z)
@@ -53,8 +53,7 @@ def camera_poses(seq: Sequence) -> np.ndarray:
 
 def ate(reference: np.ndarray, estimate: np.ndarray) -> float:
     """RMSE (m) of estimated positions (N, 3) after Umeyama SE(3) alignment to the reference."""
-    R, t, _ = umeyama(reference, estimate, with_scale=False)
-    return float(np.sqrt(np.mean(np.sum((estimate @ R.T + t - reference) ** 2, axis=1))))
+    return ate_rmse(reference, estimate, "se3")
 
 
 def compose(relative: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
@@ -98,9 +97,9 @@ def observation(frames: np.ndarray, stats: np.ndarray, action: int, grid: Action
 
 @dataclass
 class WindowResult:
-    """One window: the relative motions of its frames (W, 4, 4), which were tracked (W,), the
-    composed camera positions of frames start-1..end-1 relative to frame start-1 (W + 1, 3), the
-    window ATE (m), and the tracking statistics (STAT_NAMES)."""
+    """One window: the relative motions T_prev_cur of its frames (W, 4, 4; a lost frame repeats the
+    last tracked one's), which were tracked (W,), the window ATE (m), the tracking statistics
+    (STAT_NAMES) and the reasons of the lost frames."""
 
     start: int
     end: int
@@ -114,13 +113,14 @@ class WindowResult:
 
 class SequenceVO:
     """The ORB VO over one sequence, window by window (see the module docstring). `base` holds
-    the settings the agent does not act on (feature budget, FAST threshold, RANSAC...)."""
+    the settings the agent does not act on (feature budget, FAST threshold, RANSAC...); `name`
+    names the sequence in errors (default: its route)."""
 
     def __init__(self, seq: Sequence, base: ORBVOConfig = ORBVOConfig(), grid: ActionGrid = ACTIONS,
-                 cache_frames: int = 6000) -> None:
+                 cache_frames: int = 6000, name: str | None = None) -> None:
         if seq.depth is None:
-            raise ConfigError(f"sequence of {seq.route} has no depth: the ORB VO needs it; record with "
-                              "CameraConfig(depth=True) (sim.tuning_data.CAMERA)")
+            raise ConfigError(f"sequence {name or seq.route} has no depth: the ORB VO needs metric depth; record it "
+                              "with a depth camera (sim.tuning_data.CAMERA, CameraConfig(depth=True))")
         self.seq, self.base, self.grid = seq, base, grid
         self.gray = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in seq.rgb]
         self.depth = seq.depth
@@ -146,7 +146,7 @@ class SequenceVO:
             return hit
         orb = self._orbs.get((scale, levels))
         if orb is None:
-            cfg = ORBVOConfig(**{**self.base.__dict__, "scale_factor": scale, "n_levels": levels})
+            cfg = replace(self.base, scale_factor=scale, n_levels=levels)
             orb = self._orbs[(scale, levels)] = cfg.orb(self.seq.intrinsics.width, self.seq.intrinsics.height).make()
         f = self._features[key] = detect(orb, self.gray[i])
         if len(self._features) > self._cache_frames:
@@ -158,6 +158,7 @@ class SequenceVO:
         key = (i, scale, levels)
         hit = self._nearest.get(key)
         if hit is not None:
+            self._nearest.move_to_end(key)
             return hit
         hit = self._nearest[key] = nearest_two(self.features(i - 1, scale, levels), self.features(i, scale, levels),
                                                self._matcher)
@@ -224,20 +225,16 @@ class AgentTunedVO:
     """The ORB VO retuned online by a tuning agent (the closed loop of Mamba-DQN Fig. 3): every
     `window` frames the agent reads the window's observation (as sim.envs builds it) and picks the
     settings of the next window; at the first frame it picks the first window's from the first
-    frame (with `start_action`, default the fixed defaults, as the "previous" action). A VisualOdometry for the DSL observer: `__call__(frame)` -> the
-    base's planar increment, or None (first frame, frame not tracked). `agent`: a
-    models.agents.DQNAgent (greedy); `base`: the settings it does not act on (camera mount, ...)."""
+    frame (with `start_action`, default the fixed defaults, as the "previous" action). A
+    VisualOdometry for the DSL observer: `__call__(frame)` -> the base's planar increment, or None
+    (first frame, frame not tracked). `agent`: a models.agents.DQNAgent (greedy); `base`: the
+    settings it does not act on (camera mount, ...)."""
 
     def __init__(self, intrinsics, agent, window: int = 30, base: ORBVOConfig = ORBVOConfig(),
                  grid: ActionGrid = ACTIONS, start_action: int | None = None) -> None:
-        from nav.vo import DEFAULT_ACTION, ORBVO
-
-        cfg = agent.config
-        if tuple(cfg.sizes) != grid.sizes:
-            from nav.errors import WeightsError
-
-            raise WeightsError(f"the agent was trained for a {cfg.sizes} action grid, not {grid.sizes}: use weights "
-                               "trained on this grid (`tnr train agent`)")
+        if tuple(agent.config.sizes) != grid.sizes:
+            raise WeightsError(f"the agent was trained for a {agent.config.sizes} action grid, not {grid.sizes}: use "
+                               "weights trained on this grid (`tnr train agent`)")
         self.agent, self.window, self.grid, self.base = agent, int(window), grid, base
         self.action = DEFAULT_ACTION if start_action is None else grid.check(start_action)
         self.vo = ORBVO(intrinsics, grid.config(self.action, base))
@@ -249,8 +246,10 @@ class AgentTunedVO:
         self._started = False
 
     def reset(self) -> None:
+        """A new track: the next frame is a first frame, and the agent picks settings afresh."""
         self.vo.reset()
         self._frames, self._rel, self._tracked, self._counts = [], [], [], []
+        self._last = np.eye(4)
         self._started = False
 
     def __call__(self, frame):

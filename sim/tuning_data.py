@@ -33,6 +33,7 @@ import numpy as np
 
 import scenes
 from nav.errors import ConfigError
+from nav.progress import progress_bar
 from nav.types import Pose2D
 from scenes.rooms import HELDOUT_SEEDS, random_room
 from scenes.spec import SceneSpec
@@ -212,8 +213,10 @@ class HandheldPath:
     pitch_rad: float = 0.25
     roll_rad: float = 0.15
 
-    def sample(self, route, start_m: float, t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """(positions (N, 3) m, camera-to-world rotations (N, 3, 3), MuJoCo camera axes) at times t."""
+    def sample(self, route, start_m: float, t: np.ndarray,
+               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(positions (N, 3) m, camera-to-world rotations (N, 3, 3), MuJoCo camera axes, and the
+        distance walked along the route (N,) m) at times t."""
         def wobble() -> np.ndarray:
             periods = rng.uniform(2.0, 12.0, 3)
             phases = rng.uniform(0, 2 * np.pi, 3)
@@ -221,7 +224,8 @@ class HandheldPath:
             return w / max(np.abs(w).max(), 1e-9)
 
         speed = self.speed * (1.0 + 0.3 * wobble())
-        s = start_m + np.concatenate([[0.0], np.cumsum(speed[:-1] * np.diff(t))])
+        walked = np.concatenate([[0.0], np.cumsum(speed[:-1] * np.diff(t))])
+        s = start_m + walked
         if route.closed:
             s = np.mod(s, route.length)
         elif s[-1] > route.length - 0.5:
@@ -236,7 +240,7 @@ class HandheldPath:
         yaw = heading + self.look_rad * wobble()
         pitch, roll = self.pitch_rad * wobble(), self.roll_rad * wobble()
         R = np.stack([_camera_rotation(a, b, c) for a, b, c in zip(yaw, pitch, roll)])
-        return np.column_stack([xy, z]), R
+        return np.column_stack([xy, z]), R, walked
 
 
 # a level camera looking along world +x, in MuJoCo's camera axes (x right, y up, looking along -z)
@@ -261,8 +265,6 @@ def record_handheld(world: World, config: RecordConfig, speed: float = 0.6, star
     frame every 1/rate_hz s, `config.max_frames` of them. The camera is the world's, its body
     moved kinematically (physics is not stepped; the robot's own geoms are hidden). The Sequence's
     base_pose is the camera's planar pose and its odometry is zero (no wheels)."""
-    from nav.progress import progress_bar
-
     if config.max_frames is None:
         raise ConfigError("record_handheld needs RecordConfig.max_frames: a walk has no end of its own")
     m, d = world.model, world.data
@@ -278,7 +280,7 @@ def record_handheld(world: World, config: RecordConfig, speed: float = 0.6, star
     n = config.max_frames
     t = np.arange(n) / config.rate_hz
     path = path or HandheldPath(speed=speed)
-    pos, rot = path.sample(world.scene.route, start_m, t, np.random.default_rng([seed, 77]))
+    pos, rot, walked = path.sample(world.scene.route, start_m, t, np.random.default_rng([seed, 77]))
     rows = []
     with progress_bar(show_progress) as bar:
         task = bar.add_task("hand-held", total=n)
@@ -291,7 +293,7 @@ def record_handheld(world: World, config: RecordConfig, speed: float = 0.6, star
             d.qvel[:] = 0.0
             d.time = float(t[i])
             mujoco.mj_forward(m, d)
-            world.perturb(float(i) * speed / config.rate_hz)
+            world.perturb(float(walked[i]))  # the perturbations' progress: the distance walked
             frame = world.observe()
             quat = np.empty(4)
             mujoco.mju_mat2Quat(quat, d.cam_xmat[world._cam])

@@ -12,7 +12,7 @@ from sim import tuning_data
 from sim.agent_training import make_env, rollout, train
 
 SMALL = AgentConfig(history="mamba", k=4, d_model=32, frame_size=(36, 48), encoder_channels=(8, 16), n_frames=1)
-LEARN = LearnConfig(batch=8, learning_starts=40, eps_steps=200, target_every=25, lr=1e-3)
+LEARN = LearnConfig(batch=8, learning_starts=40, eps_steps=200, target_every=25, lr=1e-3, train_every=1)
 
 
 @pytest.fixture(scope="module")

@@ -67,7 +67,7 @@ def test_the_reward_is_the_stated_formula_of_the_window_ate(lab_seq):
     env.reset(seed=0)
     obs, r, terminated, truncated, info = env.step(DEFAULT_ACTION)
     assert r == pytest.approx(float(np.clip(1 - info["ate_m"] / 0.10, -1, 1)))
-    assert obs["frames"].dtype == np.uint8 and obs["frames"].shape == (2, 60, 80)
+    assert obs["frames"].dtype == np.uint8 and obs["frames"].shape == (2, 48, 64)  # the agents' default
     assert obs["stats"][0] == pytest.approx(info["tracked"])
     assert reward(0.0) == 1.0 and reward(0.3) == -1.0 and reward(0.05) == pytest.approx(0.5)
     steps = 1
