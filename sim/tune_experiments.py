@@ -401,18 +401,28 @@ def cost_run(kind: str, agent_path: str, window: int = WINDOW, cache: Path = tun
     return {"method": kind, "wall_s": wall, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
-def run_cost(out: Path, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
+COST_REPEATS = 3
+"""Processes per tune-cost run; the table gives the median wall time (one run of ~6 s varied by
++-0.3 s between two measurements) and the largest peak memory."""
+
+
+def run_cost(out: Path, cache: Path = tuning_data.DEFAULT_CACHE, repeats: int = COST_REPEATS) -> dict:
     """tune-cost: wall time and peak memory of the VO alone and with the agent (seed 0's
-    Mamba-DQN), each in a fresh process; the agent's own cost is vo+agent against vo-agent-actions
-    (the same VO settings replayed without the network)."""
+    Mamba-DQN), each in fresh processes (`repeats` of each, interleaved; the median wall time);
+    the agent's own cost is vo+agent against vo-agent-actions (the same VO settings replayed
+    without the network)."""
     t0 = time.perf_counter()
     path = train_agents([("mamba-dqn", WINDOW, 0, "factorised")], 1)[("mamba-dqn", WINDOW, 0, "factorised")]
-    rows = []
-    for kind in COST_RUNS:
-        code = (f"import json, sim.tune_experiments as t; print(json.dumps(t.cost_run({kind!r}, {path!r}, "
-                f"{WINDOW}, __import__('pathlib').Path({str(cache)!r}))))")
-        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-        rows.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    runs: dict[str, list[dict]] = {kind: [] for kind in COST_RUNS}
+    for _ in range(repeats):
+        for kind in COST_RUNS:
+            code = (f"import json, sim.tune_experiments as t; print(json.dumps(t.cost_run({kind!r}, {path!r}, "
+                    f"{WINDOW}, __import__('pathlib').Path({str(cache)!r}))))")
+            res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+            runs[kind].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    rows = [{"method": kind, "wall_s": float(np.median([r["wall_s"] for r in rs])),
+             "wall_s_runs": [r["wall_s"] for r in rs], "peak_rss_mb": max(r["peak_rss_mb"] for r in rs)}
+            for kind, rs in runs.items()]
     by = {r["method"]: r for r in rows}
     overhead = by["vo+agent"]["wall_s"] / by["vo-agent-actions"]["wall_s"] - 1.0
     result = {"experiment": "tune-cost", "rows": rows, "agent_overhead": overhead,
@@ -423,9 +433,10 @@ def run_cost(out: Path, cache: Path = tuning_data.DEFAULT_CACHE) -> dict:
     lines = ["# tune-cost: the agent's cost", "",
              "The ORB VO over the whole test split (one process each, one torch thread): with the fixed defaults, "
              "with the agent's chosen settings replayed without the network, and with the agent (Mamba-DQN, seed 0) "
-             "choosing every window online.", "",
-             "| method | wall_s | peak_rss_mb |", "|---|---|---|"]
-    lines += [f"| {r['method']} | {r['wall_s']:.1f} | {r['peak_rss_mb']:.0f} |" for r in rows]
+             f"choosing every window online. wall_s: the median of {repeats} processes each (all runs in brackets).",
+             "", "| method | wall_s | peak_rss_mb |", "|---|---|---|"]
+    lines += [f"| {r['method']} | {r['wall_s']:.2f} ({', '.join(f'{w:.2f}' for w in r['wall_s_runs'])}) | "
+              f"{r['peak_rss_mb']:.0f} |" for r in rows]
     lines += ["", f"The agent adds {overhead:+.1%} to the VO's wall time on the same settings "
               f"({result['vs_default']:+.1%} against the VO with the defaults). Paper: runtime comparable to "
               "ORB-SLAM3 alone."]

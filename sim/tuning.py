@@ -23,7 +23,8 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from nav.errors import ConfigError, WeightsError
+from models.agents import check_fits
+from nav.errors import ConfigError
 from nav.orb import PointFeatures, detect, nearest_two, ratio_pairs
 from nav.vo import ACTIONS, DEFAULT_ACTION, ORBVO, ActionGrid, ORBVOConfig, camera_matrix, pose_from_matches
 from sim.dsl_metrics import ate_rmse
@@ -232,9 +233,7 @@ class AgentTunedVO:
 
     def __init__(self, intrinsics, agent, window: int = 30, base: ORBVOConfig = ORBVOConfig(),
                  grid: ActionGrid = ACTIONS, start_action: int | None = None) -> None:
-        if tuple(agent.config.sizes) != grid.sizes:
-            raise WeightsError(f"the agent was trained for a {agent.config.sizes} action grid, not {grid.sizes}: use "
-                               "weights trained on this grid (`tnr train agent`)")
+        check_fits(agent.config, "the agent", sizes=grid.sizes)
         self.agent, self.window, self.grid, self.base = agent, int(window), grid, base
         self.action = DEFAULT_ACTION if start_action is None else grid.check(start_action)
         self.vo = ORBVO(intrinsics, grid.config(self.action, base))

@@ -147,3 +147,12 @@ def test_the_online_tuned_vo_makes_the_choices_the_environment_makes(lab_seq):
                           for (s, e), a in zip(env.vos[0].windows(10), offline["actions"])])
     assert incs[0] is None and all(i is not None for i in incs[1:])
     assert np.allclose([np.linalg.norm(i[:2]) for i in incs[1:]], np.linalg.norm(rel[:, [2, 0], 3], axis=1), atol=1e-6)
+
+
+def test_the_online_tuned_vo_refuses_an_agent_for_another_grid(lab_seq):
+    from models.agents import AgentConfig, DQNAgent
+    from nav.errors import WeightsError
+    from sim.tuning import AgentTunedVO
+
+    with pytest.raises(WeightsError, match="action grid"):
+        AgentTunedVO(lab_seq.intrinsics, DQNAgent(AgentConfig(history="none", sizes=(10, 7, 30))))
