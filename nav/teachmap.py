@@ -39,6 +39,9 @@ class TeachMap:
     closed: bool
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     images: np.ndarray | None = None  # (K, H, W) uint8 grayscale keyframes, for point-feature navigators (Bear-Nav)
+    taught_on: dict[str, str] = field(default_factory=dict)
+    """Where it was taught: {"scene", "variant", "route" (scenes.route.Route.digest)}; `load` refuses
+    a map taught elsewhere when told where it will be repeated."""
 
     def __post_init__(self) -> None:
         k = len(self.s)
@@ -49,6 +52,13 @@ class TeachMap:
                 raise TeachMapError(f"teach map field {name!r} has {len(getattr(self, name))} rows, s has {k}")
         if k and np.any(np.diff(self.s) < 0):
             raise TeachMapError("teach map field 's' must be non-decreasing (distance along the route)")
+        for name in _ARRAYS:
+            bad = ~np.isfinite(np.asarray(getattr(self, name)))
+            if bad.any():
+                rows = np.flatnonzero(bad.reshape(len(bad), -1).any(axis=1)) if k else []
+                raise TeachMapError(f"teach map field {name!r} holds NaN or infinite values (keyframes "
+                                    f"{', '.join(map(str, rows[:5]))}{', ...' if len(rows) > 5 else ''}): the map is "
+                                    f"damaged or was made by a faulty extractor; re-teach")
 
     def __len__(self) -> int:
         return len(self.s)
@@ -67,7 +77,7 @@ class TeachMap:
         """Write atomically (temp file + rename): a failed save never leaves a half-written map."""
         header = {"format_version": FORMAT_VERSION, "intrinsics": self.intrinsics.as_dict(),
                   "extractor": self.extractor, "route_length": self.route_length, "closed": self.closed,
-                  "extras": sorted(self.extras)}
+                  "extras": sorted(self.extras), "taught_on": self.taught_on}
         arrays = {n: getattr(self, n) for n in _ARRAYS}
         arrays.update({f"extra_{k}": v for k, v in self.extras.items()})
         if self.images is not None:
@@ -77,9 +87,10 @@ class TeachMap:
 
     @classmethod
     def load(cls, path: str | Path, extractor: dict[str, Any] | None = None,
-             intrinsics: CameraIntrinsics | None = None) -> "TeachMap":
-        """Load and check a map. Passing the extractor identity / camera intrinsics in use makes a map
-        made with another network or camera an error instead of silent nonsense."""
+             intrinsics: CameraIntrinsics | None = None, taught_on: dict[str, str] | None = None) -> "TeachMap":
+        """Load and check a map. Passing the extractor identity / camera intrinsics / the place
+        (`taught_on`: scene, variant, route digest) in use makes a map made with another network,
+        camera or route an error instead of silent nonsense."""
         path = Path(path)
         if not path.is_file():
             raise TeachMapError(f"no teach map at {path}: run `tnr teach` to make one, or pass the right path")
@@ -89,8 +100,10 @@ class TeachMap:
                 data = {n: z[n] for n in _ARRAYS}
                 extras = {k[len("extra_"):]: z[k] for k in z.files if k.startswith("extra_")}
                 images = z["images"] if "images" in z.files else None
-        except (zipfile.BadZipFile, OSError, ValueError, KeyError, json.JSONDecodeError, EOFError) as exc:
-            raise TeachMapError(f"teach map {path} is corrupt or not a teach map ({exc}): re-run `tnr teach`") from exc
+        except (zipfile.BadZipFile, OSError, ValueError, KeyError, json.JSONDecodeError, EOFError,
+                UnicodeDecodeError) as exc:
+            raise TeachMapError(f"{path} is not a teach map this testbed can read (damaged, or another kind of file: "
+                                f"{type(exc).__name__}): make one with `tnr teach`, or pass the right file") from None
         version = header.get("format_version")
         if version != FORMAT_VERSION:
             raise TeachMapError(f"teach map {path} has format_version {version}, this code reads {FORMAT_VERSION}: "
@@ -103,11 +116,21 @@ class TeachMap:
                         f"teach map {path} was made with extractor {key}={header['extractor'].get(key)!r}, "
                         f"but the extractor in use has {key}={extractor.get(key)!r}: re-teach with this extractor "
                         f"or load the weights the map was made with")
+        if taught_on is not None:
+            recorded = header.get("taught_on") or {}
+            for key in ("scene", "variant", "route"):
+                if recorded.get(key) != taught_on.get(key):
+                    raise TeachMapError(
+                        f"teach map {path} was taught on {key} {recorded.get(key)!r}, but this run repeats "
+                        f"{key} {taught_on.get(key)!r}"
+                        + (" (the map records no place: it predates the check)" if not recorded else "")
+                        + ": teach this scene and route, or repeat the one the map was taught on")
         if intrinsics is not None and cam != intrinsics:
             raise TeachMapError(f"teach map {path} was made with camera {cam}, the camera in use is {intrinsics}: "
                                 f"re-teach, or set the camera to the map's width/height/fovy")
         try:
             return cls(data["s"], data["global_desc"], data["spatial"], data["velocities"], cam,
-                       header["extractor"], float(header["route_length"]), bool(header["closed"]), extras, images)
+                       header["extractor"], float(header["route_length"]), bool(header["closed"]), extras, images,
+                       dict(header.get("taught_on") or {}))
         except TeachMapError as exc:
             raise TeachMapError(f"teach map {path}: {exc}") from exc

@@ -41,6 +41,14 @@ class Route:
     def length(self) -> float:
         return float(self.cumulative[-1])
 
+    def digest(self) -> str:
+        """A short identity of the route (its points to the millimetre, and whether it is closed):
+        a teach map records it, so it is not repeated on another route."""
+        import hashlib
+
+        data = np.round(self.points, 3).astype("<f8").tobytes() + bytes([self.closed])
+        return hashlib.sha256(data).hexdigest()[:16]
+
     def point_at(self, s: float | np.ndarray) -> np.ndarray:
         """Point(s) at arc length s (wrapped modulo the length for a closed route, clipped otherwise)."""
         s = np.asarray(s, dtype=float)
@@ -103,19 +111,65 @@ class Route:
             return s[:1], lateral[:1]
         return s, lateral
 
+    def project_near(self, xy, s_ref: float, window: float) -> float:
+        """Arc length (m) of the closest point to `xy` among the parts of the route within
+        `window` m of arc of `s_ref` (circularly on a closed route): where the route crosses or
+        passes near itself, the branch being driven, not the nearest one."""
+        q = np.asarray(xy, dtype=float).reshape(2)
+        v, cum = self.vertices, self.cumulative
+        n = len(cum) - 1  # segments
+
+        def segments(lo: float, hi: float) -> np.ndarray:  # those overlapping [lo, hi] (within [0, L])
+            i0 = max(0, int(np.searchsorted(cum, lo, side="right")) - 1)
+            i1 = min(n, int(np.searchsorted(cum, hi, side="left")))
+            return np.arange(i0, max(i1, i0 + 1))
+
+        if self.closed:
+            L = self.length
+            ref = float(np.mod(s_ref, L))
+            if window >= L / 2:
+                near = np.arange(n)
+            else:
+                parts = [segments(max(0.0, ref - window), min(L, ref + window))]
+                if ref - window < 0:
+                    parts.append(segments(L + ref - window, L))
+                if ref + window > L:
+                    parts.append(segments(0.0, ref + window - L))
+                near = np.unique(np.concatenate(parts))
+        else:
+            near = segments(s_ref - window, s_ref + window)
+        a, ab = v[near], v[near + 1] - v[near]
+        len2 = np.maximum((ab ** 2).sum(1), 1e-12)
+        t = np.clip(((q - a) * ab).sum(1) / len2, 0.0, 1.0)
+        d2 = ((q - (a + t[:, None] * ab)) ** 2).sum(1)
+        j = int(np.argmin(d2))
+        return float(cum[near[j]] + t[j] * np.sqrt(len2[j]))
+
 
 class RouteProgress:
     """Unwrapped progress (m) along a route from successive positions, robust to a loop's seam:
-    it keeps counting up lap after lap (and down when driving backwards)."""
+    it keeps counting up lap after lap (and down when driving backwards). Each position is
+    projected onto the part of the route within `window_m` m of arc of the previous one, so where
+    a route crosses itself (a figure-eight) or doubles back near itself the progress stays on the
+    branch being driven; a move of more than `jump_m` m between two positions (a teleport, a
+    kidnap) is projected onto the whole route instead. Defaults 3 m and 1 m: a robot at 1 m/s
+    updated at 5 Hz moves 0.2 m between positions."""
 
-    def __init__(self, route: Route, xy) -> None:
-        self.route = route
-        self._s = float(route.project(np.asarray(xy, dtype=float))[0][0])
-        self.value = 0.0
+    def __init__(self, route: Route, xy, value: float = 0.0, window_m: float = 3.0, jump_m: float = 1.0) -> None:
+        """Start at position `xy` (m) with progress `value` (m; default 0)."""
+        self.route, self.window_m, self.jump_m = route, float(window_m), float(jump_m)
+        self._xy = np.asarray(xy, dtype=float).reshape(2)
+        self._s = float(route.project(self._xy)[0][0])
+        self.value = float(value)
 
     def update(self, xy) -> float:
         """Advance with a new position (m); returns the progress since the first position."""
-        s = float(self.route.project(np.asarray(xy, dtype=float))[0][0])
+        xy = np.asarray(xy, dtype=float).reshape(2)
+        if np.linalg.norm(xy - self._xy) > self.jump_m:
+            s = float(self.route.project(xy)[0][0])
+        else:
+            s = self.route.project_near(xy, self._s, self.window_m)
+        self._xy = xy
         ds = s - self._s
         if self.route.closed:
             L = self.route.length

@@ -154,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("which", choices=["speed", "shifts"])
     p.add_argument("--out", type=Path, default=Path("results/bench/speed.json"))
     args = p.parse_args(argv)
-    r = speed(args.out)
+    from nav.atomic import check_out_file
+
+    r = speed(check_out_file(args.out))
     from rich.console import Console
     from rich.table import Table
 

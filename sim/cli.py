@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import sim  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
+from nav.atomic import check_out_dir, check_out_file
 from nav.errors import TnrError
 
 
@@ -15,6 +16,7 @@ def _demo(args: argparse.Namespace) -> int:
     from sim.trial import TrialConfig, default_extractor, run_trial
 
     config = TrialConfig(scene=args.scene, variant=args.variant, repeat=RepeatConfig(laps=args.laps), seed=args.seed)
+    check_out_dir(args.out)
     summary = run_trial(config, default_extractor(config), args.out, teach_map_path=args.map)
     print_table(lap_table(summary, f"SSM-Nav on {args.scene} ({args.variant}), bright, N = {config.nav.vpr.N}"))
     print(f"max lateral error averaged over {args.laps} laps: {summary['max_lateral_error_m_avg']:.3f} m "
@@ -22,13 +24,33 @@ def _demo(args: argparse.Namespace) -> int:
           f"stage-I recall@1 {summary['stage1_recall_at_1']:.3f}; real-time factor {summary['real_time_factor']:.1f}; "
           f"wall {summary['total_wall_s']:.0f} s")
     print(f"wrote {Path(args.out) / 'summary.json'} and {Path(args.out) / 'trajectory.png'}")
+    if args.cmd == "demo" and not args.lab_only:
+        _demo_full_loop(Path(args.out), summary)
     return 0
+
+
+def _demo_full_loop(out: Path, summary: dict) -> None:
+    """The demo's second part: SSM-Nav on a shifted district stretch with the DSL diagnoser and the
+    tuning agent beside it (sim.full_loop.DEMO); their sections go into summary.json."""
+    from sim import full_loop
+    from sim.report import print_table
+    from sim.trial import write_json
+
+    print("now all three systems: SSM-Nav repeats a shifted district stretch, the DSL diagnoser watches on the ORB VO, "
+          "the tuning agent retunes it every window")
+    result = full_loop.run(full_loop.DEMO)
+    summary.update(full_loop.demo_sections(result))
+    full_loop.figure(result, out / "full_loop.png", "make demo: SSM-Nav on district test-1 290-420 m (test domain), "
+                                                     "the DSL diagnoser on the ORB VO, defaults vs agent-tuned")
+    write_json(out / "summary.json", summary)
+    print_table(full_loop.demo_table(result))
+    print(f"added the 'diagnoser' and 'agent' sections to {out / 'summary.json'}; wrote {out / 'full_loop.png'}")
 
 
 def _teach(args: argparse.Namespace) -> int:
     from sim.trial import TrialConfig, default_extractor, run_teach
 
-    out = Path(args.out)
+    out = check_out_file(args.out)
     if out.exists() and not args.force:
         raise TnrError(f"{out} exists: pass --force to overwrite it, or choose another --out")
     config = TrialConfig(scene=args.scene, variant=args.variant)
@@ -44,7 +66,7 @@ def _run(args: argparse.Namespace) -> int:
     from sim.trial import default_extractor, run_trial
 
     config = load_scenario(args.scenario)
-    out = Path(args.out or Path("results") / Path(args.scenario).stem)
+    out = check_out_dir(args.out or Path("results") / Path(args.scenario).stem)
     if (out / "summary.json").exists() and not args.force:
         raise TnrError(f"{out} holds the results of an earlier run: pass --force to overwrite them, or choose another --out")
     summary = run_trial(config, default_extractor(config), out, teach_map_path=args.map)
@@ -60,7 +82,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from sim.sweep import load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
-    out = Path(args.out or Path("results") / Path(args.sweep).stem)
+    out = check_out_dir(args.out or Path("results") / Path(args.sweep).stem)
     if sweep.duplicates:
         print(f"{sweep.duplicates} points of the sweep resolve to trials already in it: each runs once")
     try:
@@ -128,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         d.add_argument("--seed", type=int, default=0)
         d.add_argument("--map", default=None, help="an existing teach map (.npz) to repeat")
         d.add_argument("--out", default=f"results/{name}")
+        if name == "demo":
+            d.add_argument("--lab-only", action="store_true",
+                           help="skip the demo's second part (the district stretch with the diagnoser and the agent)")
     t = sub.add_parser("teach", help="teach a scene's route and save the teach map")
     t.add_argument("--scene", default="lab")
     t.add_argument("--variant", default="default")

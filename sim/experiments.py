@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from nav.atomic import atomic_write
+from nav.atomic import atomic_write, check_out_dir
 from nav.errors import ConfigError
 from nav.teachmap import TeachMap
 from nav.types import Pose2D
@@ -441,9 +441,10 @@ def main(argv: list[str] | None = None) -> int:
     from sim.tune_experiments import EXPERIMENTS as TUNE_EXPERIMENTS
 
     p.add_argument("name", choices=sorted(EXPERIMENTS) + sorted(DSL_EXPERIMENTS) + sorted(TUNE_EXPERIMENTS)
-                   + ["dsl", "tune", "all"],
+                   + ["full-loop", "dsl", "tune", "all"],
                    help="an experiment, `dsl` (the three DSL ones, sharing one run per test route), `tune` (the "
-                        "tuning agent's four) or `all`")
+                        "tuning agent's four), `full-loop` (SSM-Nav, the DSL diagnoser and the tuning agent in one "
+                        "closed loop) or `all`")
     p.add_argument("--out", type=Path, default=Path("results/experiments"))
     p.add_argument("--backend", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=None)
@@ -452,11 +453,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="change every case's scenario field KEY (a TOML value), e.g. --set nav.vpr.N=10; "
                         "write into another --out")
     args = p.parse_args(argv)
+    check_out_dir(args.out)  # before any work: a file or a read-only folder would lose a finished run
     overrides = parse_overrides(args.set)
-    names = {"all": list(EXPERIMENTS) + list(DSL_EXPERIMENTS) + list(TUNE_EXPERIMENTS), "dsl": list(DSL_EXPERIMENTS),
+    names = {"all": list(EXPERIMENTS) + list(DSL_EXPERIMENTS) + list(TUNE_EXPERIMENTS) + ["full-loop"],
+             "dsl": list(DSL_EXPERIMENTS),
              "tune": list(TUNE_EXPERIMENTS)}.get(args.name, [args.name])
     dsl = [n for n in names if n in DSL_EXPERIMENTS]
     tune = [n for n in names if n in TUNE_EXPERIMENTS]
+    if "full-loop" in names and overrides:
+        raise ConfigError("--set changes SSM-Nav scenario fields; full-loop takes its configuration from "
+                          "sim.full_loop.FullLoopConfig")
     if tune and overrides:
         raise ConfigError("--set changes SSM-Nav scenario fields; the tuning experiments take theirs from "
                           "sim.tune_experiments and sim.agent_training")
@@ -481,4 +487,10 @@ def main(argv: list[str] | None = None) -> int:
         out = run_experiment(name, args.out, args.backend, args.workers, args.address, overrides=overrides)
         print((args.out / f"{name}.md").read_text())
         print(f"wrote {args.out / name}.json / .md / .png in {out['wall_s']:.0f} s")
+    if "full-loop" in names:
+        from sim import full_loop
+
+        out = full_loop.run_experiment(args.out)
+        print((args.out / "full-loop.md").read_text())
+        print(f"wrote {args.out / 'full-loop'}.json / .md / .png in {out['wall_s']:.0f} s")
     return 0

@@ -98,6 +98,10 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Tria
     if config.navigator not in NAVIGATORS:
         raise _fail(source, ("navigator",), f"unknown navigator {config.navigator!r}: "
                                             f"choose one of {', '.join(sorted(NAVIGATORS))}")
+    if config.route is not None:  # the user's route, checked against the scene as built
+        from sim.user_route import check_route
+
+        check_route(scenes.build(config.scene, config.variant), config.route, source)
     return config
 
 
@@ -251,6 +255,8 @@ def _perturbation_from(base: type, data: Any, source: str, path: _Path) -> Pertu
 
 def _describe(hint: Any) -> str:
     names = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+    if typing.get_origin(hint) is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(hint))
     return names.get(hint, getattr(hint, "__name__", str(hint)))
 
 

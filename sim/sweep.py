@@ -437,6 +437,10 @@ class _ResultsFile:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+        try:  # no stale lock file left behind (the lock itself is the flock, released by close)
+            os.unlink(self._lock.name)
+        except OSError:
+            pass
         self._lock.close()
 
 

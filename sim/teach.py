@@ -17,7 +17,7 @@ import numpy as np
 from nav.errors import TeachMapError
 from nav.teachmap import TeachMap
 from nav.types import Command, Observer
-from scenes.route import Route
+from scenes.route import Route, RouteProgress
 from sim.closed_loop import observe_all
 from nav.progress import progress_bar
 from sim.teleop import PursuitConfig, PurePursuit
@@ -38,6 +38,12 @@ class TeachConfig:
     """Rate (Hz) at which observers, if any, are shown frames during the teach drive (a divisor of
     `control_hz`; their renders draw sensor noise from a stream of their own)."""
 
+    def __post_init__(self) -> None:
+        from sim.closed_loop import _check_positive
+
+        for name in ("spacing", "turn_deg", "control_hz", "timeout_s", "observe_hz"):
+            _check_positive(name, getattr(self, name))
+
 
 @dataclass
 class TeachResult:
@@ -57,6 +63,11 @@ class TeachResult:
         return taught_path(self.teach_map)[0]
 
 
+def taught_on(scene) -> dict[str, str]:
+    """Where a teach map is taught (or repeated): a scene spec's name, variant and route digest."""
+    return {"scene": scene.name, "variant": scene.variant, "route": scene.route.digest()}
+
+
 def taught_path(teach_map: TeachMap) -> tuple[Route, tuple[np.ndarray, np.ndarray]]:
     """The taught path (ground truth of the teach run, from the map's evaluation extras) and the
     mapping from the map's odometric distance to arc length along that path."""
@@ -65,7 +76,9 @@ def taught_path(teach_map: TeachMap) -> tuple[Route, tuple[np.ndarray, np.ndarra
                             "re-run `tnr teach` in this testbed")
     gt = teach_map.extras["gt_xy"]
     path = Route(_thin(gt, 0.02), closed=teach_map.closed)
-    s, _ = path.project(gt)
+    # each pose on the branch being driven (a route may cross itself), not the nearest one
+    tracker = RouteProgress(path, gt[0])
+    s = np.array([tracker.update(p) for p in gt])
     return path, (teach_map.extras["odo_s"], np.maximum.accumulate(s))
 
 
@@ -120,7 +133,7 @@ def teach(world: World, extractor, config: TeachConfig = TeachConfig(), show_pro
         velocities=np.asarray(vel, dtype=np.float32), intrinsics=world.intrinsics, extractor=extractor.identity,
         route_length=L, closed=route.closed,
         extras={"keyframe_pose": kf, "gt_xy": gt, "odo_s": np.asarray(odo_s)},
-        images=np.stack([cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in images]))
+        images=np.stack([cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in images]), taught_on=taught_on(world.scene))
     return TeachResult(teach_map, observed=observed, observed_gt=observed_gt,
                        observer_outputs={name: obs.finish() for name, obs in observers.items()})
 

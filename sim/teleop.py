@@ -53,9 +53,11 @@ class PursuitConfig:
 class PurePursuit:
     """Follows a route from ground-truth poses; tracks progress (m) along it, laps included."""
 
-    def __init__(self, route: Route, config: PursuitConfig = PursuitConfig()) -> None:
+    def __init__(self, route: Route, config: PursuitConfig = PursuitConfig(), start_s: float = 0.0) -> None:
+        """`start_s`: the arc length (m) to take up the route from (a safety driver taking over
+        mid-route); default its start."""
         self.route, self.config = route, config
-        self._progress = RouteProgress(route, route.point_at(0.0))
+        self._progress = RouteProgress(route, route.point_at(start_s), value=start_s)
 
     @property
     def progress(self) -> float:

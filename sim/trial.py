@@ -27,7 +27,8 @@ from sim.closed_loop import EpisodeLog, RepeatConfig, repeat
 from sim.navigators import make_navigator
 from sim.perturb import Perturbation
 from sim.robot import CameraConfig
-from sim.teach import TeachConfig, TeachResult, taught_path, teach
+from sim.teach import TeachConfig, TeachResult, taught_on, taught_path, teach
+from sim.user_route import RouteConfig, apply_route
 from sim.world import World
 
 
@@ -50,6 +51,15 @@ class TrialConfig:
     repeat_conditions: tuple[Perturbation, ...] = ()
     """Perturbations during the repeat run (lighting, domain shift, pushes, kidnaps, ...)."""
     seed: int = 0
+    route: RouteConfig | None = None
+    """The user's own route on the scene (`[route]` in a scenario: sim.user_route); None (default):
+    the scene variant's route."""
+
+
+def trial_scene(config: TrialConfig, offscreen: tuple[int, int] = (640, 480)):
+    """The trial's scene as built: its variant, with the user's route (checked) when it has one."""
+    spec = scenes.build(config.scene, config.variant, offscreen=offscreen)
+    return spec if config.route is None else apply_route(spec, config.route)
 
 
 def default_extractor(config: TrialConfig):
@@ -61,8 +71,7 @@ def default_extractor(config: TrialConfig):
 
 def make_world(config: TrialConfig, seed_offset: int = 0, conditions: tuple[Perturbation, ...] = ()) -> World:
     """A fresh world for the trial's scene and camera, under the given perturbations."""
-    spec = scenes.build(config.scene, config.variant, offscreen=(max(640, config.camera.width),
-                                                                 max(480, config.camera.height)))
+    spec = trial_scene(config, offscreen=(max(640, config.camera.width), max(480, config.camera.height)))
     return World(spec, camera=config.camera, seed=config.seed + seed_offset, perturbations=conditions)
 
 
@@ -114,11 +123,11 @@ def run_trial(config: TrialConfig, extractor, out_dir: str | Path, teach_map_pat
     teach_map.npz into `out_dir`. Returns the summary."""
     out = Path(out_dir)
     t_start = time.perf_counter()
-    spec = scenes.build(config.scene, config.variant)
+    spec = trial_scene(config)  # a bad [route] fails now, before the teach run
     for p in config.teach_conditions + config.repeat_conditions:
         p.check(spec)  # a wrong region or cell name fails now, not after the teach run
     if teach_map_path is not None:
-        teach_map = TeachMap.load(teach_map_path, extractor=extractor.identity)
+        teach_map = TeachMap.load(teach_map_path, extractor=extractor.identity, taught_on=taught_on(spec))
         teach_wall = 0.0
     else:
         result = run_teach(config, extractor, show_progress)

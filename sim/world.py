@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from nav.errors import RenderError, SceneError
-from nav.types import CameraIntrinsics, Command, Frame, Pose2D
+from nav.types import CameraIntrinsics, Command, Frame, Odometry, Pose2D
 from scenes.spec import SceneSpec
 from sim.perturb import Perturbation
 from sim.robot import CameraConfig, OdometryConfig, RobotSpec, WheelOdometry, husky_like
@@ -24,7 +24,11 @@ class World:
 
     def __init__(self, scene: SceneSpec, robot: RobotSpec | None = None, camera: CameraConfig = CameraConfig(),
                  odometry: OdometryConfig = OdometryConfig(), physics_dt: float = 0.001, seed: int = 0,
-                 perturbations: Sequence[Perturbation] = ()) -> None:
+                 perturbations: Sequence[Perturbation] = (), observer_camera: CameraConfig | None = None) -> None:
+        """`observer_camera`: the camera settings of the frames only observers see (`observe(
+        for_observers=True)`), rendered from the same camera body by a renderer of their own, e.g.
+        the DSL networks' 320 x 240 raw frames with depth beside a navigator's 160 x 120; None
+        (default): observers' frames are rendered with `camera`."""
         self.scene = scene
         self.perturbations = list(perturbations)
         # one generator per perturbation, spawned from the seed: adding one leaves the others' draws alone
@@ -32,14 +36,18 @@ class World:
         self._camera_rng = np.random.default_rng([seed, 999])  # sensor noise
         # sensor noise of renders only observers see: they leave the navigator's noise draws alone
         self._observer_rng = np.random.default_rng([seed, 998])
+        # and their perturbations' camera effects draw from streams of their own, for the same reason
+        self._observer_prng = [np.random.default_rng([seed, 2000 + i]) for i in range(len(self.perturbations))]
         self.camera = camera
+        self.observer_camera = observer_camera or camera
         self.robot = robot or husky_like(camera)
         ow, oh = scene.offscreen
-        if camera.width > ow or camera.height > oh:
-            raise RenderError(
-                f"camera {camera.width}x{camera.height} is larger than the offscreen buffer {ow}x{oh}: lower "
-                f"camera.width/height or build the scene with offscreen=({camera.width}, {camera.height}) "
-                f"(MJCF <visual><global offwidth offheight>)")
+        for name, cam in (("camera", camera), ("observer_camera", self.observer_camera)):
+            if cam.width > ow or cam.height > oh:
+                raise RenderError(
+                    f"{name} {cam.width}x{cam.height} is larger than the offscreen buffer {ow}x{oh}: lower "
+                    f"{name}.width/height or build the scene with offscreen=({cam.width}, {cam.height}) "
+                    f"(MJCF <visual><global offwidth offheight>)")
         root = scene.mjcf
         root.option.timestep = physics_dt
         root.option.integrator = "implicitfast"  # velocity actuators are stiff: integrate them implicitly
@@ -73,20 +81,29 @@ class World:
         self._act = [self.model.actuator(ident("actuator", a)).id for a in (sp.left_actuator, sp.right_actuator)]
         self._cam = self.model.camera(ident("camera", sp.camera)).id
         self.model.cam_fovy[self._cam] = camera.fovy_deg
+        if observer_camera is not None and observer_camera.fovy_deg != camera.fovy_deg:
+            raise RenderError(f"observer_camera.fovy_deg = {observer_camera.fovy_deg} differs from camera.fovy_deg = "
+                              f"{camera.fovy_deg}: both render from the robot's one camera; give them the same "
+                              f"field of view")
         # MuJoCo's clip planes are fractions of the model's extent: state them in metres
         self.model.vis.map.znear = camera.near_m / self.model.stat.extent
         self.model.vis.map.zfar = camera.far_m / self.model.stat.extent
         free = self.model.joint(free_joint.full_identifier)
         self._free_q, self._free_v = free.qposadr[0], free.dofadr[0]
         self.intrinsics = CameraIntrinsics(camera.width, camera.height, math.radians(camera.fovy_deg))
+        oc = self.observer_camera
+        self.observer_intrinsics = CameraIntrinsics(oc.width, oc.height, math.radians(oc.fovy_deg))
         try:
             self.renderer = mujoco.Renderer(self.model, camera.height, camera.width)
+            self._observer_renderer = (None if observer_camera is None
+                                       else mujoco.Renderer(self.model, oc.height, oc.width))
         except Exception as exc:  # GL failures surface as several exception types
             raise RenderError(
                 f"cannot create an offscreen OpenGL context (MUJOCO_GL={__import__('os').environ.get('MUJOCO_GL')}): "
                 f"{exc}. Install EGL/Mesa (apt-get install libegl1 libgl1-mesa-dri) or set MUJOCO_GL=egl "
                 f"before importing sim") from exc
         self.odometry = WheelOdometry(sp.wheel_radius, sp.track_width, odometry, np.random.default_rng(seed))
+        self._observer_odo = (0.0, 0.0)  # (distance, heading) at the previous observers' frame
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
@@ -99,6 +116,7 @@ class World:
         mujoco.mj_step(self.model, self.data, nstep=50)  # settle on the wheels
         self.data.time = 0.0
         self.odometry.reset(*self._wheel_angles())
+        self._observer_odo = (0.0, 0.0)
 
     @property
     def t(self) -> float:
@@ -136,24 +154,35 @@ class World:
 
     def render(self, for_observers: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """RGB (HxWx3 uint8) and, if the camera has depth on, metric depth (HxW float32, m).
-        `for_observers`: a render no navigator sees, its sensor noise from a stream of its own."""
-        self.renderer.update_scene(self.data, camera=self._cam)
-        rgb = self.camera.expose(self.renderer.render(), self._observer_rng if for_observers else self._camera_rng)
+        `for_observers`: a render no navigator sees, with the observer camera's settings and its
+        sensor noise from a stream of its own."""
+        camera = self.observer_camera if for_observers else self.camera
+        renderer = (self._observer_renderer or self.renderer) if for_observers else self.renderer
+        renderer.update_scene(self.data, camera=self._cam)
+        rgb = camera.expose(renderer.render(), self._observer_rng if for_observers else self._camera_rng)
         depth = None
-        if self.camera.depth:
-            self.renderer.enable_depth_rendering()
-            self.renderer.update_scene(self.data, camera=self._cam)
-            depth = self.renderer.render().astype(np.float32)
-            self.renderer.disable_depth_rendering()
+        if camera.depth:
+            renderer.enable_depth_rendering()
+            renderer.update_scene(self.data, camera=self._cam)
+            depth = renderer.render().astype(np.float32)
+            renderer.disable_depth_rendering()
         return rgb, depth
 
     def observe(self, for_observers: bool = False) -> Frame:
         """What the robot senses now: time, camera image(s), wheel odometry (after the perturbations'
         camera effects). `for_observers`: a frame only observers see (see `render`); its odometry
-        increments run from the previous such frame."""
+        increments run from the previous such frame and leave the navigator's alone, and the
+        perturbations' camera effects on it draw from streams of their own."""
         rgb, depth = self.render(for_observers)
-        frame = Frame(self.t, rgb, depth, self.odometry.read())
-        for p, rng in zip(self.perturbations, self._prng):
+        if for_observers:
+            o = self.odometry
+            d0, h0 = self._observer_odo
+            odo = Odometry(o.distance, o.heading, o.distance - d0, o.heading - h0)
+            self._observer_odo = (o.distance, o.heading)
+        else:
+            odo = self.odometry.read()
+        frame = Frame(self.t, rgb, depth, odo)
+        for p, rng in zip(self.perturbations, self._observer_prng if for_observers else self._prng):
             frame = p.on_observe(frame, rng)
         return frame
 
@@ -164,6 +193,8 @@ class World:
 
     def close(self) -> None:
         self.renderer.close()
+        if self._observer_renderer is not None:
+            self._observer_renderer.close()
 
     def _ground_z(self, x: float, y: float) -> float:
         """Height (m) of the ground under (x, y): a ray cast down through the static world geoms."""

@@ -40,7 +40,7 @@ def test_missing_map_names_file_and_fix(tmp_path):
 def test_corrupt_map_names_file(tmp_path):
     p = tmp_path / "bad.npz"
     p.write_bytes(b"PK\x03\x04 definitely not a zip" * 10)
-    with pytest.raises(TeachMapError, match=r"bad\.npz is corrupt"):
+    with pytest.raises(TeachMapError, match=r"bad\.npz is not a teach map"):
         TeachMap.load(p)
 
 

@@ -91,3 +91,41 @@ def test_offset_route_keeps_its_distance_from_every_segment():
     assert inner.length == pytest.approx(32.0)
     open_l = Route(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]), closed=False).offset(-1.0)
     np.testing.assert_allclose(open_l.points, [[0.0, -1.0], [11.0, -1.0], [11.0, 10.0]], atol=1e-12)
+
+
+def _figure_eight(size: float = 5.0) -> Route:
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    return Route(np.c_[size * np.sin(t), size * np.sin(t) * np.cos(t)], closed=True)
+
+
+def test_progress_stays_on_its_branch_through_a_figure_eights_crossing():
+    """Issue 9: the projection onto the whole route jumped branches at the crossing (a 2-lap drive
+    counted as 5); each position is now projected near the previous one. Measured: the global
+    projection is 30.6 m off on this drive."""
+    route = _figure_eight()
+    s = 2.0 + np.arange(0.0, 2 * route.length, 0.2)  # two laps, through the crossing four times
+    rng = np.random.default_rng(0)
+    pts = route.point_at(s) + rng.normal(0.0, 0.05, (len(s), 2))
+    progress = RouteProgress(route, pts[0])
+    values = 2.0 + np.array([progress.update(p) for p in pts])
+    np.testing.assert_allclose(values, s, atol=0.25)  # the noise is 0.05 m per axis
+    assert progress.value == pytest.approx(s[-1] - 2.0, abs=0.25)
+
+
+def test_progress_on_a_route_that_doubles_back_near_itself():
+    """Out along y = 0 and back along y = 0.6 (a hairpin): positions on the way back are nearer the
+    outbound lane at times, with 0.1 m of noise, but the progress keeps counting up."""
+    route = Route(np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 0.6], [0.0, 0.6]]), closed=False)
+    s = np.arange(0.5, route.length - 0.5, 0.2)
+    rng = np.random.default_rng(1)
+    pts = route.point_at(s) + rng.normal(0.0, 0.1, (len(s), 2))
+    progress = RouteProgress(route, pts[0])
+    values = s[0] + np.array([progress.update(p) for p in pts])
+    np.testing.assert_allclose(values, s, atol=0.4)
+
+
+def test_a_teleport_is_projected_onto_the_whole_route():
+    route = Route(RECT, closed=True)
+    progress = RouteProgress(route, route.point_at(1.0))
+    progress.update(route.point_at(1.2))
+    assert progress.update(route.point_at(6.2)) == pytest.approx(5.2, abs=1e-9)  # a kidnap 5 m ahead, 3.6 m away

@@ -27,7 +27,7 @@ def test_corrupt_teach_map_leaves_earlier_results_alone(tmp_path):
     out.mkdir()
     (out / "summary.json").write_text('{"earlier": true}')
     r = _tnr("repeat", "--map", str(bad), "--out", str(out), cwd=tmp_path)
-    assert r.returncode == 2 and "corrupt" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "bad.npz is not a teach map" in r.stderr and "Traceback" not in r.stderr
     assert (out / "summary.json").read_text() == '{"earlier": true}'
 
 

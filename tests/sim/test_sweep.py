@@ -244,3 +244,9 @@ def test_example_sweeps_load():
         [(n, s) for n in (1, 5, 10) for s in (0, 1, 2)]
     assert all(t.config["repeat"]["laps"] == 1 and t.config["variant"] == "default" for t in candidates.trials)
     assert len(load_sweep(REPO / "sim" / "examples" / "sweep_filter_random.toml").trials) == 6 * 2
+
+
+def test_a_finished_sweep_leaves_no_lock_file_behind(finished):
+    _, out, _ = finished
+    assert (out / "results.jsonl").exists()
+    assert not (out / ".sweep.lock").exists()
