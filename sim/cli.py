@@ -1,4 +1,4 @@
-"""The `tnr` command: demo, teach, repeat, run, sweep, train, eval, bench. User errors print one line, no traceback."""
+"""The `tnr` command: demo, teach, repeat, run, sweep, train, eval, bench, record, experiment, robot. User errors print one line, no traceback."""
 from __future__ import annotations
 
 import argparse
@@ -181,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("eval", help="evaluate networks: `tnr eval features [--weights FILE]`", add_help=False)
     sub.add_parser("bench", help="benchmarks: `tnr bench speed`", add_help=False)
     sub.add_parser("experiment", help="the papers' experiments: `tnr experiment NAME|all`", add_help=False)
-    if argv[:1] in (["train"], ["eval"], ["bench"], ["experiment"]):
+    sub.add_parser("robot", help="check your own robot: `tnr robot check FILE.toml` ([robot] table)", add_help=False)
+    if argv[:1] in (["train"], ["eval"], ["bench"], ["experiment"], ["robot"]):
         cmd, rest = argv[0], argv[1:]
     else:
         cmd, rest = None, []
@@ -196,6 +197,10 @@ def main(argv: list[str] | None = None) -> int:
             return _eval(rest[1:])
         if cmd == "bench":
             return _bench(rest)
+        if cmd == "robot":
+            from sim import robot_check
+
+            return robot_check.main(rest)
         if cmd == "experiment":
             from sim import experiments
 

@@ -2,6 +2,7 @@
 default, and wheel-encoder odometry with configurable noise and slip."""
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,31 +64,95 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """How the simulator drives and reads a differential-drive robot given as MJCF.
+    """How the simulator drives and reads a differential-drive (or skid-steer) robot given as MJCF.
 
-    The names are those inside the robot's own MJCF (before it is attached to a scene). Wheel
-    radius and track width (m) convert (v, omega) to wheel speeds and wheel angles to odometry.
-    The model's root body must be free to move: the world attaches it with a free joint.
+    The names are those inside the robot's own MJCF (before it is attached to a scene). Each side
+    may have several wheels (skid steer): give a tuple of joints and of velocity actuators per side;
+    every actuator of a side gets the same wheel-speed target and the odometry reads the mean wheel
+    angle of the side. Wheel radius and track width (m) convert (v, omega) to wheel speeds and wheel
+    angles to odometry (for skid steer, the *effective* track: `tnr robot check` calibrates it).
+
+    An ordinary third-party file is taken as it is (`prepare`): its `<option>` is dropped (the
+    world's physics settings rule), a free joint of its root body is removed (the world attaches
+    the robot with its own), its lights are removed (the scene lights the world), and each World
+    gets a fresh copy. `camera` None: a camera named "tnr_camera" is added to the root body at
+    `camera_pos` (m, in the root body's frame), looking along its +x, pitched down by
+    `camera_pitch_deg`.
     """
 
     mjcf_model: mjcf.RootElement | Path
-    left_joint: str
-    right_joint: str
-    left_actuator: str
-    right_actuator: str
-    camera: str
+    left_joint: str | tuple[str, ...]
+    right_joint: str | tuple[str, ...]
+    left_actuator: str | tuple[str, ...]
+    right_actuator: str | tuple[str, ...]
+    camera: str | None
     wheel_radius: float
     track_width: float
     max_wheel_speed: float = 12.0  # rad/s
+    camera_pos: tuple[float, float, float] = (0.3, 0.0, 0.3)
+    camera_pitch_deg: float = 0.0
+
+    def joints(self, side: str) -> tuple[str, ...]:
+        """The wheel joints of "left" or "right"."""
+        j = self.left_joint if side == "left" else self.right_joint
+        return (j,) if isinstance(j, str) else tuple(j)
+
+    def actuators(self, side: str) -> tuple[str, ...]:
+        """The velocity actuators of "left" or "right"."""
+        a = self.left_actuator if side == "left" else self.right_actuator
+        return (a,) if isinstance(a, str) else tuple(a)
 
     def load(self) -> mjcf.RootElement:
-        """The robot's MJCF root (parsed from file if a path was given)."""
+        """A fresh copy of the robot's MJCF root (parsed from file if a path was given), prepared
+        for attaching (see the class docstring)."""
         if isinstance(self.mjcf_model, mjcf.RootElement):
-            return self.mjcf_model
-        path = Path(self.mjcf_model)
-        if not path.is_file():
-            raise ConfigError(f"robot MJCF {path} does not exist: pass a path to an MJCF file")
-        return mjcf.from_path(str(path))
+            root = copy.deepcopy(self.mjcf_model)  # the original is never attached: any number of Worlds
+        else:
+            path = Path(self.mjcf_model)
+            if not path.is_file():
+                raise ConfigError(f"robot MJCF {path} does not exist: pass a path to an MJCF file")
+            try:
+                root = mjcf.from_path(str(path))
+            except Exception as exc:  # dm_control raises ValueError, KeyError, lxml errors...
+                raise ConfigError(f"robot MJCF {path} cannot be read: {exc}") from None
+        prepare(root, self)
+        return root
+
+
+def prepare(root: mjcf.RootElement, spec: RobotSpec | None = None) -> list[str]:
+    """Make a third-party robot MJCF attachable, in place; returns what was changed, in words."""
+    notes = []
+    attrs = [k for k, v in root.option.get_attributes().items() if v is not None]
+    if attrs:
+        for k in attrs:
+            root.option.set_attributes(**{k: None})
+        notes.append(f"dropped its <option> ({', '.join(attrs)}): the world's physics settings apply")
+    for child in root.option.all_children():  # <flag>: a singleton, cleared the same way
+        flags = [k for k, v in child.get_attributes().items() if v is not None]
+        for k in flags:
+            child.set_attributes(**{k: None})
+        if flags:
+            notes.append(f"dropped its <option><{child.tag}> ({', '.join(flags)})")
+    for body in root.worldbody.get_children("body"):
+        free = body.get_children("freejoint")
+        for j in ([free] if free is not None else []) + [j for j in body.get_children("joint") if j.type == "free"]:
+            notes.append(f"removed the free joint {j.name or '(unnamed)'!r} of body {body.name!r}: the world attaches "
+                         f"the robot with its own")
+            j.remove()
+    for light in root.find_all("light"):
+        notes.append(f"removed the light {light.name or '(unnamed)'!r}: the scene lights the world")
+        light.remove()
+    if spec is not None and spec.camera is None:
+        bodies = root.worldbody.get_children("body")
+        if not bodies:
+            raise ConfigError("robot MJCF has no body in its worldbody: nothing to mount a camera on")
+        p = math.radians(spec.camera_pitch_deg)
+        # MuJoCo cameras look along their -z with +y up: xyaxes (0,-1,0),(sin p,0,cos p) looks along +x, p down
+        bodies[0].add("camera", name="tnr_camera", pos=list(spec.camera_pos),
+                      xyaxes=[0, -1, 0, math.sin(p), 0, math.cos(p)])
+        notes.append(f"added a camera 'tnr_camera' to body {bodies[0].name!r} at {tuple(spec.camera_pos)}, pitched "
+                     f"{spec.camera_pitch_deg:g} deg down")
+    return notes
 
 
 CAMERA_MOUNT = (0.45, 0.0, 0.55)
@@ -132,6 +197,7 @@ def husky_like(camera: CameraConfig = CameraConfig()) -> RobotSpec:
     # MuJoCo cameras look along their -z with +y up: xyaxes (0,-1,0),(0,0,1) looks along body +x.
     base.add("camera", name="front", pos=[CAMERA_MOUNT[0], CAMERA_MOUNT[1], CAMERA_MOUNT[2] - r], xyaxes=[0, -1, 0, 0, 0, 1], fovy=camera.fovy_deg)
     return RobotSpec(root, "left_wheel_joint", "right_wheel_joint", "left_motor", "right_motor", "front", r, track)
+
 
 
 @dataclass(frozen=True)

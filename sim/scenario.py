@@ -62,7 +62,12 @@ def _fail(source: str, path: _Path, message: str) -> ConfigError:
 def load_scenario(path: str | Path) -> TrialConfig:
     """Read a scenario TOML file into a validated `TrialConfig`."""
     path = Path(path)
-    return scenario_from_dict(read_toml(path), source=str(path))
+    config = scenario_from_dict(read_toml(path), source=str(path))
+    if config.robot is not None:  # the robot's MJCF path is relative to the scenario file
+        from sim.robot_check import resolve
+
+        config = dataclasses.replace(config, robot=resolve(config.robot, path))
+    return config
 
 
 def loads_scenario(text: str, source: str = "<scenario>") -> TrialConfig:

@@ -28,6 +28,7 @@ from sim.navigators import make_navigator
 from sim.perturb import Perturbation
 from sim.robot import CameraConfig
 from sim.teach import TeachConfig, TeachResult, taught_on, taught_path, teach
+from sim.robot_check import RobotConfig
 from sim.user_route import RouteConfig, apply_route
 from sim.world import World
 
@@ -54,6 +55,9 @@ class TrialConfig:
     route: RouteConfig | None = None
     """The user's own route on the scene (`[route]` in a scenario: sim.user_route); None (default):
     the scene variant's route."""
+    robot: RobotConfig | None = None
+    """The user's own robot (`[robot]` in a scenario: sim.robot_check); None (default): the
+    Husky-sized robot (sim.robot.husky_like)."""
 
 
 def trial_scene(config: TrialConfig, offscreen: tuple[int, int] = (640, 480)):
@@ -72,7 +76,8 @@ def default_extractor(config: TrialConfig):
 def make_world(config: TrialConfig, seed_offset: int = 0, conditions: tuple[Perturbation, ...] = ()) -> World:
     """A fresh world for the trial's scene and camera, under the given perturbations."""
     spec = trial_scene(config, offscreen=(max(640, config.camera.width), max(480, config.camera.height)))
-    return World(spec, camera=config.camera, seed=config.seed + seed_offset, perturbations=conditions)
+    robot = None if config.robot is None else config.robot.spec()
+    return World(spec, robot=robot, camera=config.camera, seed=config.seed + seed_offset, perturbations=conditions)
 
 
 def run_teach(config: TrialConfig, extractor, show_progress: bool = True,

@@ -77,9 +77,12 @@ class World:
             return el.full_identifier
 
         sp = self.robot
-        self._qadr = [self.model.joint(ident("joint", j)).qposadr[0] for j in (sp.left_joint, sp.right_joint)]
-        self._act = [self.model.actuator(ident("actuator", a)).id for a in (sp.left_actuator, sp.right_actuator)]
-        self._cam = self.model.camera(ident("camera", sp.camera)).id
+        # per side, every wheel joint (their mean angle is the side's) and every velocity actuator
+        self._qadr = [[self.model.joint(ident("joint", j)).qposadr[0] for j in sp.joints(side)]
+                      for side in ("left", "right")]
+        self._act = [[self.model.actuator(ident("actuator", a)).id for a in sp.actuators(side)]
+                     for side in ("left", "right")]
+        self._cam = self.model.camera(ident("camera", sp.camera or "tnr_camera")).id
         self.model.cam_fovy[self._cam] = camera.fovy_deg
         if observer_camera is not None and observer_camera.fovy_deg != camera.fovy_deg:
             raise RenderError(f"observer_camera.fovy_deg = {observer_camera.fovy_deg} differs from camera.fovy_deg = "
@@ -90,6 +93,7 @@ class World:
         self.model.vis.map.zfar = camera.far_m / self.model.stat.extent
         free = self.model.joint(free_joint.full_identifier)
         self._free_q, self._free_v = free.qposadr[0], free.dofadr[0]
+        self._ground_offset = self._lowest_contact_below_origin(int(free.bodyid[0]))
         self.intrinsics = CameraIntrinsics(camera.width, camera.height, math.radians(camera.fovy_deg))
         oc = self.observer_camera
         self.observer_intrinsics = CameraIntrinsics(oc.width, oc.height, math.radians(oc.fovy_deg))
@@ -133,8 +137,8 @@ class World:
         """Move the robot to `pose` at rest. The odometry is not told (wheel angles are kept)."""
         q = self.data.qpos
         a = self._free_q
-        # the robot MJCF puts its base at wheel height: place it on the ground below (x, y)
-        q[a:a + 3] = [pose.x, pose.y, self._ground_z(pose.x, pose.y) + 0.002]
+        # set the robot on the ground below (x, y) by its lowest collision geom (its wheels), 2 mm up
+        q[a:a + 3] = [pose.x, pose.y, self._ground_z(pose.x, pose.y) + self._ground_offset + 0.002]
         q[a + 3:a + 7] = [math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2)]
         self.data.qvel[self._free_v:self._free_v + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
@@ -146,6 +150,11 @@ class World:
         lim = self.robot.max_wheel_speed
         self.data.ctrl[self._act[0]] = np.clip((cmd.v - cmd.omega * half) / r, -lim, lim)
         self.data.ctrl[self._act[1]] = np.clip((cmd.v + cmd.omega * half) / r, -lim, lim)
+
+    def set_wheel_speeds(self, left: float, right: float) -> None:
+        """Set the sides' wheel-speed targets directly (rad/s; for calibration, `tnr robot check`)."""
+        self.data.ctrl[self._act[0]] = left
+        self.data.ctrl[self._act[1]] = right
 
     def advance(self, dt: float) -> None:
         """Step physics for dt seconds, then integrate the wheel encoders."""
@@ -210,4 +219,20 @@ class World:
         return float(z) if np.isfinite(z) else 0.0
 
     def _wheel_angles(self) -> tuple[float, float]:
-        return float(self.data.qpos[self._qadr[0]]), float(self.data.qpos[self._qadr[1]])
+        return float(np.mean(self.data.qpos[self._qadr[0]])), float(np.mean(self.data.qpos[self._qadr[1]]))
+
+    def _lowest_contact_below_origin(self, body: int) -> float:
+        """How far (m) the robot's lowest collision geom lies below its attachment origin at rest:
+        what it is lifted by to stand on the ground (0 for a robot whose origin is on the ground;
+        negative for one whose wheels hang above its origin: it is lowered)."""
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        origin_z = float(d.xpos[body][2])
+        lowest = np.inf
+        for g in range(m.ngeom):
+            if int(m.body_rootid[m.geom_bodyid[g]]) != body or not (m.geom_contype[g] or m.geom_conaffinity[g]):
+                continue
+            R = d.geom_xmat[g].reshape(3, 3)
+            centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
+            lowest = min(lowest, float(d.geom_xpos[g][2] + R[2] @ centre - np.abs(R[2]) @ half))
+        return origin_z - lowest if np.isfinite(lowest) else 0.0
