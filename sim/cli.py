@@ -1,4 +1,4 @@
-"""The `tnr` command: demo, teach, repeat, run, sweep, train, eval, bench, record, experiment, robot. User errors print one line, no traceback."""
+"""The `tnr` command: demo, teach, repeat, run, sweep, train, eval, bench, record, experiment, robot, look. User errors print one line, no traceback."""
 from __future__ import annotations
 
 import argparse
@@ -182,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("bench", help="benchmarks: `tnr bench speed`", add_help=False)
     sub.add_parser("experiment", help="the papers' experiments: `tnr experiment NAME|all`", add_help=False)
     sub.add_parser("robot", help="check your own robot: `tnr robot check FILE.toml` ([robot] table)", add_help=False)
-    if argv[:1] in (["train"], ["eval"], ["bench"], ["experiment"], ["robot"]):
+    sub.add_parser("look", help="a contact sheet of what the camera sees: `tnr look SCENARIO.toml`", add_help=False)
+    if argv[:1] in (["train"], ["eval"], ["bench"], ["experiment"], ["robot"], ["look"]):
         cmd, rest = argv[0], argv[1:]
     else:
         cmd, rest = None, []
@@ -201,6 +202,10 @@ def main(argv: list[str] | None = None) -> int:
             from sim import robot_check
 
             return robot_check.main(rest)
+        if cmd == "look":
+            from sim import look
+
+            return look.main(rest)
         if cmd == "experiment":
             from sim import experiments
 
