@@ -235,4 +235,5 @@ class World:
             R = d.geom_xmat[g].reshape(3, 3)
             centre, half = m.geom_aabb[g][:3], m.geom_aabb[g][3:]
             lowest = min(lowest, float(d.geom_xpos[g][2] + R[2] @ centre - np.abs(R[2]) @ half))
-        return origin_z - lowest if np.isfinite(lowest) else 0.0
+        # to 0.1 mm: a robot built on the ground (ours: 7e-18 m) is left exactly where it was
+        return round(origin_z - lowest, 4) if np.isfinite(lowest) else 0.0
