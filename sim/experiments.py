@@ -239,7 +239,8 @@ def _recovery_rows(cases, records, dirs, t_event: float):
             dist = _travelled_until_rejoin(xy, lat, _log(d)["t"], t_event)
             rec = bool(np.isfinite(dist)) and (r["metrics"]["completion"] or 0) >= 0.99
         rows.append({**c.keys, "recovered": rec, "distance_to_recover_m": dist if rec else None,
-                     "completion": _m(r, "completion"), "status": r.get("status"), "error": r.get("error")})
+                     "completion": _m(r, "completion"), "status": r.get("status"), "error": r.get("error"),
+                     "trial_dir": str(d)})
     return rows
 
 
@@ -248,8 +249,54 @@ def _start_rows(cases, records, dirs):
     return rows, {"recovered": sum(bool(r["recovered"]) for r in rows), "of": len(rows), "paper": "10 / 11 join the path"}
 
 
-def _recovery_figure(rows, path, title):
-    _plot(rows, "case", ["distance_to_recover_m"], path, title, kind="bar", ylabel="m driven until on the path")
+def _recovery_figure(rows, path, title, t_event: float = 0.0):
+    """SSM-Nav Figs. 7-8: every trial's path on the lab's plan (green: recovered, red: not; a dot
+    where the robot was set down, at `t_event` s) beside the distance each drove to rejoin the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    import scenes
+
+    fig, (plan, bars) = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [1.4, 1]})
+    plan.add_patch(Rectangle((-7, -5), 14, 10, fill=False, edgecolor="k", lw=1.5))
+    for x0, y0, x1, y1 in scenes.build("lab").footprints:
+        plan.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor="0.4"))
+    drawn_route = False
+    for r in rows:
+        d = Path(r.get("trial_dir", ""))
+        if r.get("status") != "ok" or not (d / "log.npz").is_file():
+            continue
+        if not drawn_route:
+            route = _taught(d)
+            plan.plot(*route.point_at(np.linspace(0, route.length, 400)).T, "-", color="0.75", lw=4, label="taught path")
+            drawn_route = True
+        log = _log(d)
+        xy, t = log["gt"][:, :2], log["t"]
+        k = int(np.searchsorted(t, t_event))
+        colour = "tab:green" if r["recovered"] else "tab:red"
+        plan.plot(*xy[k:].T, "-", color=colour, lw=0.8, alpha=0.8)
+        if k < len(xy):
+            plan.plot(*xy[k], "o", color=colour, ms=5)
+            plan.annotate(str(r["case"]), xy[k], fontsize=6, xytext=(3, 3), textcoords="offset points")
+    plan.plot([], [], "-", color="tab:green", label="recovered")
+    plan.plot([], [], "-", color="tab:red", label="not recovered")
+    plan.set_aspect("equal")
+    plan.set_xlim(-7.3, 7.3)
+    plan.set_ylim(-5.3, 5.3)
+    plan.legend(fontsize=7, loc="upper right")
+    plan.set_title(f"{title}: every trial's path from where it was set down", fontsize=9)
+    names = [str(r["case"]) for r in rows]
+    vals = [np.nan if r.get("distance_to_recover_m") is None else r["distance_to_recover_m"] for r in rows]
+    bars.bar(np.arange(len(rows)), vals, color=["tab:green" if r["recovered"] else "tab:red" for r in rows])
+    bars.set_xticks(np.arange(len(rows)), names, rotation=30, ha="right", fontsize=7)
+    bars.set_ylabel("m driven until on the path")
+    bars.set_title("distance to rejoin the taught path (none: not recovered)", fontsize=9)
+    bars.grid(alpha=0.3)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=120, bbox_inches="tight"))
+    plt.close(fig)
 
 
 # --- ssm-kidnap ------------------------------------------------------------------------------
@@ -339,10 +386,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                ("displacement_m", "converged", "distance_to_converge_m", "completion"), _lateral_figure),
     Experiment("ssm-start", "10 / 11 join the path", _start_cases, _start_rows,
                ("case", "s_m", "lateral_m", "heading_deg", "recovered", "distance_to_recover_m", "completion"),
-               lambda rows, p: _recovery_figure(rows, p, "Starts off the path (SSM-Nav Fig. 7)")),
+               lambda rows, p: _recovery_figure(rows, p, "Starts off the path (SSM-Nav Fig. 7)", 0.0)),
     Experiment("ssm-kidnap", "10 / 12 recover", _kidnap_cases, _kidnap_rows,
                ("case", "x", "y", "yaw_deg", "recovered", "distance_to_recover_m", "completion"),
-               lambda rows, p: _recovery_figure(rows, p, "Kidnapping (SSM-Nav Fig. 8)")),
+               lambda rows, p: _recovery_figure(rows, p, "Kidnapping (SSM-Nav Fig. 8)", KIDNAP_AT_S)),
     Experiment("ssm-outdoor", "mean 0.15 m, max 0.38 m", _outdoor_cases, _outdoor_rows,
                ("checkpoint", "s_m", "error_m"),
                lambda rows, p: _plot(rows, "checkpoint", ["error_m"], p, "Campus: error at 8 checkpoints",
