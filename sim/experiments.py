@@ -376,6 +376,102 @@ def _outdoor_rows(cases, records, dirs):
                   "paper": "mean 0.15 m, max 0.38 m at 8 checkpoints"}
 
 
+# --- robustness ------------------------------------------------------------------------------
+
+SEVERITIES = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+ROBUSTNESS_SEEDS = (0, 1, 2)
+ROBUSTNESS_NAVIGATORS = ("ssm-nav", "bearnav")
+
+
+def _family(name: str, severity: float) -> tuple:
+    """The repeat's perturbation of `name` at `severity` in [0, 1] (0: none; 1: the worst tried)."""
+    s = float(severity)
+    if name == "lighting":  # continuous level: 1 bright, 0.5 dark, 0 very dark without the torch
+        return (perturb.Lighting(level=round(1.0 - s, 3)),)
+    if name == "domain-shift":  # props moved up to 2 m and half removed, recoloured; posters swapped from 0.5
+        return (perturb.DomainShift(move=round(2.0 * s, 3), remove_fraction=round(0.5 * s, 3), recolour=s,
+                                    posters="swap" if s >= 0.5 else "keep", seed=3),)
+    if name == "camera":  # read noise up to 30 (0-255 units) and horizontal motion blur up to 12 px
+        return (perturb.CameraEffects(noise_std=round(30.0 * s, 3), blur_px=int(round(12 * s))),)
+    if name == "odometry":  # the left wheel reads up to 10 % long; up to 20 % slip on both
+        return (perturb.OdometryError(scale_left=round(0.1 * s, 3), slip=round(0.2 * s, 3)),)
+    raise ConfigError(f"unknown robustness family {name!r}")
+
+
+ROBUSTNESS_FAMILIES = ("lighting", "domain-shift", "camera", "odometry")
+
+
+def _robustness_cases() -> list[Case]:
+    """Every family x severity x navigator x seed: one lap of the lab, each navigator with its
+    defaults (SSM-Nav N = 5), taught in bright light, the perturbation on the repeat only."""
+    cases = []
+    for family in ROBUSTNESS_FAMILIES:
+        for sev in SEVERITIES:
+            for nav in ROBUSTNESS_NAVIGATORS:
+                for seed in ROBUSTNESS_SEEDS:
+                    cfg = _lab(navigator=nav, seed=seed, repeat=RepeatConfig(laps=1, timeout_factor=2.0),
+                               repeat_conditions=_family(family, sev) if sev > 0 else ())
+                    cases.append(Case({"family": family, "severity": sev, "navigator": nav, "seed": seed}, cfg))
+    return cases
+
+
+def _robustness_rows(cases, records, dirs):
+    groups: dict[tuple, list[dict]] = {}
+    for c, r in zip(cases, records):
+        groups.setdefault((c.keys["family"], c.keys["severity"], c.keys["navigator"]), []).append(r)
+    rows = []
+    for (family, sev, nav), recs in groups.items():
+        ok = [r for r in recs if _ok(r)]
+        lat = [r["metrics"]["max_lateral_error_m_avg"] for r in ok]
+        rows.append({"family": family, "severity": sev, "navigator": nav,
+                     "success_rate": sum(bool(r["metrics"]["success"]) for r in ok) / len(recs),
+                     "max_lateral_error_m": float(np.median(lat)) if lat else None,
+                     "completion": float(np.median([r["metrics"]["completion"] for r in ok])) if ok else None,
+                     "trials": len(recs), "failed_trials": len(recs) - len(ok)})
+    breaks = {}
+    for family in ROBUSTNESS_FAMILIES:
+        for nav in ROBUSTNESS_NAVIGATORS:
+            below = [r["severity"] for r in rows if r["family"] == family and r["navigator"] == nav
+                     and r["success_rate"] < 0.5]
+            breaks[f"{family} / {nav}: success below 0.5 from severity"] = min(below) if below else "never"
+    return rows, breaks
+
+
+def _robustness_figure(rows, path):
+    """Per family: the success rate (top) and the median max lateral error (bottom) against severity."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(ROBUSTNESS_FAMILIES)
+    fig, axes = plt.subplots(2, n, figsize=(3.6 * n, 5.6), sharex=True, squeeze=False)
+    for k, family in enumerate(ROBUSTNESS_FAMILIES):
+        top, bottom = axes[0][k], axes[1][k]
+        for nav, colour in zip(ROBUSTNESS_NAVIGATORS, ("tab:blue", "tab:orange")):
+            sel = sorted((r for r in rows if r["family"] == family and r["navigator"] == nav),
+                         key=lambda r: r["severity"])
+            sev = [r["severity"] for r in sel]
+            top.plot(sev, [r["success_rate"] for r in sel], "o-", color=colour, label=nav)
+            bottom.plot(sev, [np.nan if r["max_lateral_error_m"] is None else r["max_lateral_error_m"] for r in sel],
+                        "x-", color=colour, label=nav)
+        top.axhline(0.5, color="grey", lw=0.8, ls=":")
+        bottom.axhline(metrics.SuccessCriteria().max_lateral_m, color="grey", lw=0.8, ls=":")
+        top.set_ylim(-0.05, 1.05)
+        top.set_title(family, fontsize=9)
+        bottom.set_xlabel("severity")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+        if k == 0:
+            top.set_ylabel("success rate (3 seeds)")
+            bottom.set_ylabel("median max lateral error (m)")
+            top.legend(fontsize=7)
+    fig.suptitle("robustness: where each navigator breaks (lab, 1 lap per trial; dotted: 0.5 and the 0.5 m "
+                 "success limit)", fontsize=10)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
+    plt.close(fig)
+
+
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("ssm-table1", "SSM-Nav 0.066 / 0.116 / 0.148 m; Bear-Nav 0.107 / 0.147 / 0.291 m", _table1_cases,
                _table1_rows, ("system", "lighting", "n_candidates", "max_error_m", "paper_max_error_m", "completion"),
@@ -390,6 +486,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("ssm-kidnap", "10 / 12 recover", _kidnap_cases, _kidnap_rows,
                ("case", "x", "y", "yaw_deg", "recovered", "distance_to_recover_m", "completion"),
                lambda rows, p: _recovery_figure(rows, p, "Kidnapping (SSM-Nav Fig. 8)", KIDNAP_AT_S)),
+    Experiment("robustness", "no paper figure: where each navigator breaks, per perturbation family",
+               _robustness_cases, _robustness_rows,
+               ("family", "severity", "navigator", "success_rate", "max_lateral_error_m", "completion", "failed_trials"),
+               _robustness_figure),
     Experiment("ssm-outdoor", "mean 0.15 m, max 0.38 m", _outdoor_cases, _outdoor_rows,
                ("checkpoint", "s_m", "error_m"),
                lambda rows, p: _plot(rows, "checkpoint", ["error_m"], p, "Campus: error at 8 checkpoints",

@@ -12,8 +12,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from nav.errors import ConfigError
 from nav.types import Pose2D
 from sim.perturb import Perturbation

@@ -462,15 +462,24 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, backend: str = "local", workers
     if backend == "ray" and address not in (None, "auto"):
         _check_reachable(address)
     out = Path(out_dir).resolve()
-    results = _ResultsFile(out, sweep)
+    # Ray first: a cluster that cannot be reached fails before the results folder is made
+    ray_runner = _RayRunner(workers, address) if backend == "ray" else None
+    try:
+        results = _ResultsFile(out, sweep)
+    except BaseException:
+        if ray_runner is not None:
+            ray_runner.close()
+        raise
     try:
         done = results.existing()
         todo = [t for t in sweep.trials if t.trial_id not in done or (retry_failed and done[t.trial_id]["status"] == "failed")]
         result = SweepResult(results.path, resumed=len(done) - sum(t.trial_id in done for t in todo))
         if not todo:
+            if ray_runner is not None:
+                ray_runner.close()
             result.records = {t.trial_id: done[t.trial_id] for t in sweep.trials}
             return result
-        runner = _RayRunner(workers, address) if backend == "ray" else _LocalRunner(workers or min(len(todo), os.cpu_count() or 1))
+        runner = ray_runner or _LocalRunner(workers or min(len(todo), os.cpu_count() or 1))
         try:
             results.open()
             with _Progress(sweep, done, todo, show_progress) as progress:

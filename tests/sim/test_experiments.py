@@ -8,7 +8,8 @@ from nav.errors import ConfigError
 from sim import experiments
 from sim.scenario import scenario_from_dict, scenario_to_dict
 
-COUNTS = {"ssm-table1": 6, "ssm-fig4": 8, "ssm-lateral": 8, "ssm-start": 11, "ssm-kidnap": 12, "ssm-outdoor": 1}
+COUNTS = {"ssm-table1": 6, "ssm-fig4": 8, "ssm-lateral": 8, "ssm-start": 11, "ssm-kidnap": 12, "ssm-outdoor": 1,
+          "robustness": 4 * 6 * 2 * 3}  # families x severities x navigators x seeds (issue 9: >= 6, both, >= 3)
 
 
 @pytest.mark.parametrize("name", sorted(COUNTS))
@@ -58,3 +59,22 @@ def test_overrides_change_every_case_and_bad_ones_are_named():
 def test_unknown_experiment_names_the_choices(tmp_path):
     with pytest.raises(ConfigError, match="ssm-table1"):
         experiments.run_experiment("ssm-table9", tmp_path)
+
+
+def test_robustness_rows_pool_the_seeds_and_name_where_each_navigator_breaks():
+    cases = [c for c in experiments.EXPERIMENTS["robustness"].cases() if c.keys["family"] == "camera"]
+
+    def record(c):  # a synthetic outcome: SSM-Nav fails from severity 0.6 on, Bear-Nav one seed in three at 0.8+
+        fails = (c.keys["navigator"] == "ssm-nav" and c.keys["severity"] >= 0.6) or (
+            c.keys["navigator"] == "bearnav" and c.keys["severity"] >= 0.8 and c.keys["seed"] == 0)
+        return {"status": "ok", "metrics": {"success": not fails, "completion": 0.5 if fails else 1.0,
+                                            "max_lateral_error_m_avg": 1.0 if fails else 0.05}}
+
+    rows, breaks = experiments._robustness_rows(cases, [record(c) for c in cases], [None] * len(cases))
+    by = {(r["navigator"], r["severity"]): r for r in rows}
+    assert len(rows) == 12 and all(r["trials"] == 3 for r in rows)
+    assert by[("ssm-nav", 0.4)]["success_rate"] == 1.0 and by[("ssm-nav", 0.6)]["success_rate"] == 0.0
+    assert by[("bearnav", 0.8)]["success_rate"] == pytest.approx(2 / 3)
+    assert by[("ssm-nav", 0.6)]["max_lateral_error_m"] == 1.0
+    assert breaks["camera / ssm-nav: success below 0.5 from severity"] == 0.6
+    assert breaks["camera / bearnav: success below 0.5 from severity"] == "never"

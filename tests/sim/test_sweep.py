@@ -250,3 +250,18 @@ def test_a_finished_sweep_leaves_no_lock_file_behind(finished):
     _, out, _ = finished
     assert (out / "results.jsonl").exists()
     assert not (out / ".sweep.lock").exists()
+
+
+def test_a_ray_cluster_that_refuses_the_connection_leaves_no_results_folder(finished, tmp_path, monkeypatch):
+    """An address that accepts TCP but is no Ray cluster (measured here: a proxy at
+    10.255.255.1:6379) fails in ray.init, ~20 s later: before any results folder is made."""
+    from sim import sweep as sweep_module
+
+    def refuse(workers, address):
+        raise ConfigError(f"cannot connect to a Ray cluster at {address}: Failed to connect")
+
+    monkeypatch.setattr(sweep_module, "_RayRunner", refuse)
+    sweep, _, _ = finished
+    with pytest.raises(ConfigError, match="cannot connect"):
+        run_sweep(sweep, tmp_path / "never", backend="ray", address="auto", trial_fn=cheap_trial, show_progress=False)
+    assert not (tmp_path / "never").exists()
