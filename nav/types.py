@@ -83,9 +83,11 @@ class Navigator(Protocol):
 
 
 class Observer(Protocol):
-    """A passive watcher of a drive (the DSL diagnoser is one): it sees the same frames, odometry
-    and time as the navigator, after the navigator has decided, and never steers. Runs beside any
-    navigator in `sim.closed_loop.repeat` or beside the teleoperator in `sim.teach.teach`."""
+    """A passive watcher of a drive (the DSL diagnoser is one): it sees frames, odometry and time
+    as a navigator does, never ground truth, and never steers. Runs beside any navigator in
+    `sim.closed_loop.repeat` (the navigator's own frames after it decided, or, with
+    `RepeatConfig.observe_hz`, frames of its own camera and rate) or beside the teleoperator in
+    `sim.teach.teach`."""
 
     def observe(self, frame: Frame) -> None: ...
 

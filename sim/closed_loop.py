@@ -2,8 +2,10 @@
 
 The harness (not the navigator) uses ground truth to know when the laps are done and to log the
 pose for the metrics; the navigator sees only frames (image, odometry, time). Observers (e.g. the
-DSL diagnoser) see each frame after the navigator has decided and never steer: a run with and
-without them drives the same trajectory.
+DSL diagnoser) see each frame after the navigator has decided, or frames of their own camera at
+their own rate (`RepeatConfig.observe_hz`), and never steer: a run with and without them drives
+the same trajectory. A navigator lost too long can be stopped or handed to a safety driver
+(`give_up_s`, `takeover_m`).
 """
 from __future__ import annotations
 

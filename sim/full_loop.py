@@ -39,9 +39,10 @@ from nav.ssm_nav import SSMNavConfig
 from nav.types import Frame, Pose2D
 from nav.vo import ORBVO, ORBVOConfig
 from sim import metrics
-from sim.closed_loop import RepeatConfig
+from sim.closed_loop import RepeatConfig, _check_positive
 from sim.dsl_data import SCENE, SESSION, TEST_DOMAIN, true_shifted_cells
-from sim.dsl_experiments import EXPERIMENT_DIAGNOSIS, RouteRun, _for_vo, dead_reckoning, path_rows, region_rows
+from sim.dsl_experiments import (EXPERIMENT_DIAGNOSIS, RouteRun, _for_vo, dead_reckoning, path_rows, region_rows,
+                                 vanilla_path)
 from sim.perturb.outdoor import CellShift
 from sim.robot import CAMERA_MOUNT, CameraConfig
 from sim.teach import TeachConfig
@@ -99,9 +100,7 @@ class FullLoopConfig:
                 raise ConfigError(f"FullLoopConfig.stretch_m = {self.stretch_m!r}: give (start, end) in metres "
                                   f"along the route, 0 <= start < end")
         for name in ("speed", "teach_spacing", "control_hz", "observe_hz", "timeout_factor", "give_up_s", "takeover_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ConfigError(f"FullLoopConfig.{name} = {v!r} is invalid: it must be a finite number > 0")
+            _check_positive(f"FullLoopConfig.{name}", getattr(self, name))
 
 
 DEMO = FullLoopConfig(stretch_m=(290.0, 420.0), vos=("orb-default", "orb-agent"))
@@ -346,8 +345,6 @@ def figure(result: dict[str, Any], path: Path, title: str) -> None:
         if result["takeover"].any():
             ax.plot(*safety_xy.T, "-", color="tab:purple", lw=1.6, label="safety driver (SSM-Nav lost)")
         ax.plot(*dead_reckoning(r)[:, :2].T, ":", color="tab:grey", lw=0.8, label="VO alone")
-        from sim.dsl_experiments import vanilla_path
-
         ax.plot(*vanilla_path(r)[:, :2].T, "-", color="tab:orange", lw=0.9, label="EKF, vanilla")
         ax.plot(*r.out["with_dsl_x"][:, :2].T, "-", color="tab:blue", lw=0.9, label="EKF, with DSL")
         row = next(x for x in result["rows"] if x["vo"] == name)

@@ -106,8 +106,6 @@ def flat_scene():
 
 def _measure(world, command: Command | None, wheel: tuple[float, float] | None = None) -> dict[str, float]:
     """Hold a command (or wheel speeds) for HOLD_S s; the second half's achieved and odometric v, omega."""
-    from sim.world import World  # noqa: F401  (a World is passed in)
-
     if wheel is not None:
         world.set_wheel_speeds(*wheel)
     else:

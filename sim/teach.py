@@ -17,7 +17,7 @@ import numpy as np
 from nav.errors import TeachMapError
 from nav.teachmap import TeachMap
 from nav.types import Command, Observer
-from scenes.route import Route, RouteProgress
+from scenes.route import Route
 from sim.closed_loop import observe_all
 from nav.progress import progress_bar
 from sim.teleop import PursuitConfig, PurePursuit
@@ -75,10 +75,12 @@ def taught_path(teach_map: TeachMap) -> tuple[Route, tuple[np.ndarray, np.ndarra
         raise TeachMapError("teach map has no ground-truth extras (gt_xy, odo_s): it cannot be evaluated; "
                             "re-run `tnr teach` in this testbed")
     gt = teach_map.extras["gt_xy"]
-    path = Route(_thin(gt, 0.02), closed=teach_map.closed)
-    # each pose on the branch being driven (a route may cross itself), not the nearest one
-    tracker = RouteProgress(path, gt[0])
-    s = np.array([tracker.update(p) for p in gt])
+    keep = _thin(gt, 0.02)
+    path = Route(gt[keep], closed=teach_map.closed)
+    # the path is made of these very poses: each one's arc length is its kept vertex's plus the
+    # distance from it (< 2 cm), so a route that crosses itself never sends a pose to the other branch
+    k = np.searchsorted(keep, np.arange(len(gt)), side="right") - 1
+    s = path.cumulative[k] + np.linalg.norm(gt - gt[keep][k], axis=1)
     return path, (teach_map.extras["odo_s"], np.maximum.accumulate(s))
 
 
@@ -139,9 +141,10 @@ def teach(world: World, extractor, config: TeachConfig = TeachConfig(), show_pro
 
 
 def _thin(xy: np.ndarray, min_step: float) -> np.ndarray:
-    """Drop consecutive points closer than `min_step` (m), keeping the polyline's shape."""
+    """Indices of the points kept when consecutive points closer than `min_step` (m) are dropped,
+    keeping the polyline's shape."""
     keep = [0]
     for i in range(1, len(xy)):
         if np.linalg.norm(xy[i] - xy[keep[-1]]) >= min_step:
             keep.append(i)
-    return xy[keep]
+    return np.asarray(keep)

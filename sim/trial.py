@@ -60,10 +60,11 @@ class TrialConfig:
     Husky-sized robot (sim.robot.husky_like)."""
 
 
-def trial_scene(config: TrialConfig, offscreen: tuple[int, int] = (640, 480)):
-    """The trial's scene as built: its variant, with the user's route (checked) when it has one."""
+def trial_scene(config: TrialConfig, offscreen: tuple[int, int] = (640, 480), check: bool = True):
+    """The trial's scene as built: its variant, with the user's route when it has one (checked
+    against the scene unless `check` is False)."""
     spec = scenes.build(config.scene, config.variant, offscreen=offscreen)
-    return spec if config.route is None else apply_route(spec, config.route)
+    return spec if config.route is None else apply_route(spec, config.route, check=check)
 
 
 def default_extractor(config: TrialConfig):
@@ -75,7 +76,9 @@ def default_extractor(config: TrialConfig):
 
 def make_world(config: TrialConfig, seed_offset: int = 0, conditions: tuple[Perturbation, ...] = ()) -> World:
     """A fresh world for the trial's scene and camera, under the given perturbations."""
-    spec = trial_scene(config, offscreen=(max(640, config.camera.width), max(480, config.camera.height)))
+    # the route was checked by run_trial (or the scenario's loading): not again for each world
+    spec = trial_scene(config, offscreen=(max(640, config.camera.width), max(480, config.camera.height)),
+                       check=False)
     robot = None if config.robot is None else config.robot.spec()
     return World(spec, robot=robot, camera=config.camera, seed=config.seed + seed_offset, perturbations=conditions)
 

@@ -139,33 +139,35 @@ class SequenceVO:
         return len(self.gray)
 
     # --- cached detection and matching ----------------------------------------------------------
-    def features(self, i: int, scale: float, levels: int) -> PointFeatures:
-        key = (i, scale, levels)
-        hit = self._features.get(key)
+    def _cached(self, cache: OrderedDict, key: tuple, make):
+        """`cache[key]`, made by `make()` when missing; the least recently used entry goes beyond
+        `cache_frames` entries."""
+        hit = cache.get(key)
         if hit is not None:
-            self._features.move_to_end(key)
+            cache.move_to_end(key)
             return hit
-        orb = self._orbs.get((scale, levels))
-        if orb is None:
-            cfg = replace(self.base, scale_factor=scale, n_levels=levels)
-            orb = self._orbs[(scale, levels)] = cfg.orb(self.seq.intrinsics.width, self.seq.intrinsics.height).make()
-        f = self._features[key] = detect(orb, self.gray[i])
-        if len(self._features) > self._cache_frames:
-            self._features.popitem(last=False)
-        return f
+        hit = cache[key] = make()
+        if len(cache) > self._cache_frames:
+            cache.popitem(last=False)
+        return hit
+
+    def features(self, i: int, scale: float, levels: int) -> PointFeatures:
+        """ORB features of frame i with (scale, levels) and the base settings."""
+        def make() -> PointFeatures:
+            orb = self._orbs.get((scale, levels))
+            if orb is None:
+                cfg = replace(self.base, scale_factor=scale, n_levels=levels)
+                orb = self._orbs[(scale, levels)] = cfg.orb(self.seq.intrinsics.width,
+                                                            self.seq.intrinsics.height).make()
+            return detect(orb, self.gray[i])
+
+        return self._cached(self._features, (i, scale, levels), make)
 
     def nearest(self, i: int, scale: float, levels: int) -> tuple:
         """nearest_two from frame i-1's features to frame i's, with one detector."""
-        key = (i, scale, levels)
-        hit = self._nearest.get(key)
-        if hit is not None:
-            self._nearest.move_to_end(key)
-            return hit
-        hit = self._nearest[key] = nearest_two(self.features(i - 1, scale, levels), self.features(i, scale, levels),
-                                               self._matcher)
-        if len(self._nearest) > self._cache_frames:
-            self._nearest.popitem(last=False)
-        return hit
+        return self._cached(self._nearest, (i, scale, levels),
+                            lambda: nearest_two(self.features(i - 1, scale, levels), self.features(i, scale, levels),
+                                                self._matcher))
 
     # --- windows ---------------------------------------------------------------------------------
     def window(self, start: int, end: int, action: int) -> WindowResult:

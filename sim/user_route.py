@@ -95,10 +95,12 @@ def _fillet(prev: np.ndarray, p: np.ndarray, nxt: np.ndarray, radius: float) -> 
     return [centre + r * np.array([math.cos(a), math.sin(a)]) for a in angles]
 
 
-def apply_route(spec: SceneSpec, config: RouteConfig, source: str = "scenario") -> SceneSpec:
-    """Check `config` against the scene (see the module docstring) and make it the scene's route,
-    the robot starting at its start facing along it. Returns `spec`, changed in place."""
-    check_route(spec, config, source)
+def apply_route(spec: SceneSpec, config: RouteConfig, source: str = "scenario", check: bool = True) -> SceneSpec:
+    """Make `config` the scene's route, the robot starting at its start facing along it, after
+    checking it against the scene (see the module docstring) unless `check` is False (it was
+    checked already). Returns `spec`, changed in place."""
+    if check:
+        check_route(spec, config, source)
     route = config.route()
     spec.route = route
     x, y = route.point_at(0.0)

@@ -73,7 +73,12 @@ class World:
         def ident(kind: str, name: str) -> str:
             el = robot_root.find(kind, name)
             if el is None:
-                raise SceneError(f"robot MJCF has no {kind} named {name!r}: fix RobotSpec.{kind} names")
+                have = sorted(e.name for e in robot_root.find_all(kind) if e.name)
+                fields = {"joint": "left_joints / right_joints", "actuator": "left_actuators / right_actuators",
+                          "camera": "camera"}[kind]
+                raise SceneError(f"robot MJCF {robot_root.model!r} has no {kind} named {name!r} (its {kind}s: "
+                                 f"{', '.join(have) or 'none'}): fix the name in the scenario's [robot] {fields} "
+                                 f"(RobotSpec's {kind} names)")
             return el.full_identifier
 
         sp = self.robot
@@ -148,11 +153,12 @@ class World:
         """Set wheel-velocity targets for a body command (v m/s, omega rad/s)."""
         r, half = self.robot.wheel_radius, self.robot.track_width / 2.0
         lim = self.robot.max_wheel_speed
-        self.data.ctrl[self._act[0]] = np.clip((cmd.v - cmd.omega * half) / r, -lim, lim)
-        self.data.ctrl[self._act[1]] = np.clip((cmd.v + cmd.omega * half) / r, -lim, lim)
+        self.set_wheel_speeds(np.clip((cmd.v - cmd.omega * half) / r, -lim, lim),
+                              np.clip((cmd.v + cmd.omega * half) / r, -lim, lim))
 
     def set_wheel_speeds(self, left: float, right: float) -> None:
-        """Set the sides' wheel-speed targets directly (rad/s; for calibration, `tnr robot check`)."""
+        """Set the sides' wheel-speed targets (rad/s): every actuator of a side gets its side's
+        (`apply` calls it; calibration in `tnr robot check` calls it directly)."""
         self.data.ctrl[self._act[0]] = left
         self.data.ctrl[self._act[1]] = right
 

@@ -100,8 +100,8 @@ def _figure_eight(size: float = 5.0) -> Route:
 
 def test_progress_stays_on_its_branch_through_a_figure_eights_crossing():
     """Issue 9: the projection onto the whole route jumped branches at the crossing (a 2-lap drive
-    counted as 5); each position is now projected near the previous one. Measured: the global
-    projection is 30.6 m off on this drive."""
+    counted as 5); each position is now projected near the previous one. The global projection is
+    30.6 m off on this drive (asserted: more than 10 m)."""
     route = _figure_eight()
     s = 2.0 + np.arange(0.0, 2 * route.length, 0.2)  # two laps, through the crossing four times
     rng = np.random.default_rng(0)
@@ -110,6 +110,14 @@ def test_progress_stays_on_its_branch_through_a_figure_eights_crossing():
     values = 2.0 + np.array([progress.update(p) for p in pts])
     np.testing.assert_allclose(values, s, atol=0.25)  # the noise is 0.05 m per axis
     assert progress.value == pytest.approx(s[-1] - 2.0, abs=0.25)
+    # the projection onto the whole route, as before, on the same drive: it jumps branches
+    L, prev, total, naive = route.length, float(route.project(pts[0])[0][0]), 2.0, []
+    for p in pts:
+        cur = float(route.project(p)[0][0])
+        total += (cur - prev + L / 2) % L - L / 2
+        prev = cur
+        naive.append(total)
+    assert np.max(np.abs(np.array(naive) - s)) > 10.0
 
 
 def test_progress_on_a_route_that_doubles_back_near_itself():

@@ -108,6 +108,8 @@ def test_examples_load():
     assert load_scenario(EXAMPLES / "lab_bright.toml").repeat.laps == 3
     assert load_scenario(EXAMPLES / "lab_short.toml").variant == "short"
     assert dumps_scenario(load_scenario(EXAMPLES / "lab_bright.toml"))
+    eight = load_scenario(EXAMPLES / "lab_figure_eight.toml")  # its route is checked against the lab as it loads
+    assert eight.route.closed and len(eight.route.waypoints) == 4 and eight.repeat.laps == 2
 
 
 def _tnr(*args: str, cwd) -> subprocess.CompletedProcess:
